@@ -1,8 +1,18 @@
 """The structured Newmark step of :class:`runtime.coupling.StructuredStepper`, compiled (Numba).
 
 Same algebra, same results to rounding: a chunk of steps runs in one compiled call, so the
-Python overhead (about 45 us a NumPy step) is paid once per chunk. Mode shapes and the residual
-flexibility are evaluated at the wheels only, inside the kernel:
+Python overhead (about 45 us a NumPy step) is paid once per chunk. The step is written in pieces
+that the tangent and the adjoint of the step (runtime/tangent.py) use as they are: ``_operator``
+(the mode shapes at the wheels, the residual flexibility and the factors of the W x W system at one
+time), ``_rhs`` (the Newmark right-hand side M mu + C cu in the structured slots below) and
+``_solve`` (S^-1 of a right-hand side), with ``_rhs_T`` and ``_solve_T`` their transposes.
+
+A right-hand side of the compatibility step is given in four slots, (f_q, w, b_A, b_d): the vehicle
+rows f_q, a wheel-force vector w that loads the modes by Phi w and the residual rows by R w, and
+loads b_A and b_d of the modal and residual rows themselves, i.e. the vector
+[f_q; b_A + Phi w; b_d + R w] of runtime.coupling.Coupling.dense.
+
+Mode shapes and the residual flexibility are evaluated at the wheels only, inside the kernel:
 
 - beam track: Phi_n(x) = c sin(n theta), theta = pi x / L, by the Chebyshev recurrence
   sin((n+1) theta) = 2 cos(theta) sin(n theta) - sin((n-1) theta) (and likewise cos); the residual
@@ -17,6 +27,7 @@ Small dense products go to BLAS through ``np.dot``; keep BLAS single-threaded ar
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +40,18 @@ from runtime.coupling import StructuredStepper, contact_tolerance
 
 SINE, HERMITE = 0, 1
 TINY = 1e-200  # flushed to zero (see _newmark_update)
+
+# The constants of a run (Numba takes named tuples of arrays and numbers). Vehicle matrices are block
+# diagonal by car: ``dofs`` and ``wheels`` hold the offsets of each car's entries (runtime.compiled._offsets).
+Vehicle = namedtuple("Vehicle", ["Sinv", "Z", "Zc", "Zk", "Gq", "X", "Xinv", "Xd", "X2", "Mu", "Mv", "Ma", "M", "C",
+                                 "K", "Kc", "Cc", "m", "c1", "k1", "Ps", "x0", "dofs", "wheels"])
+Track = namedtuple("Track", ["kind", "params", "nodes", "values", "slopes", "residual", "difference", "D", "Lam",
+                             "inv_lam"])
+Step = namedtuple("Step", ["V", "e", "a0", "a1", "a2", "a3", "a4", "a5", "dt", "gamma", "correction"])
+# per-step arrays: shapes and their x-derivatives at the wheels, Lambda^-1 Phi, R, the W x W system (LU in
+# place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values, x-derivatives)
+Work = namedtuple("Work", ["Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "R", "system", "pivots", "element", "basis",
+                           "scratch"])
 
 
 @dataclass(frozen=True)
@@ -64,10 +87,40 @@ def track_kernel(track, correction: bool = True) -> TrackKernel | None:
     return None
 
 
-# the constants of the kernels, in the order of their arguments
-CONSTANTS = ("Sinv", "Z", "Zc", "Zk", "Gq", "X", "Xinv", "Xd", "Q", "X2", "D", "Lam", "Mu", "Mv", "Ma", "Kc", "Cc", "m",
-             "c1", "k1", "Ps", "x0")
-HERTZ_CONSTANTS = ("Sinv", "Z", "Gq", "Xinv", "D", "Lam", "Mu", "Mv", "Ma", "Cc", "m", "c1", "Ps", "x0", "delta_s")
+def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicle, Track, Step]:
+    """The named tuples of a run, from the factors of a StructuredStepper."""
+    kernel = track_kernel(coupling.track, coupling.correction)
+    if kernel is None:
+        raise TypeError(f"no compiled shapes for {type(coupling.track).__name__}")
+    tr, nm, V = coupling.train, newmark, coupling.train.speed
+    a0, a1, a2, a3, a4, a5 = nm.coefficients
+    f = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
+    hertz = coupling.contact is not None
+    # M (a0 u + a2 v + a3 a) + C (a1 u + a4 v + a5 a) = Mu u + Mv v + Ma a
+    vehicle = Vehicle(
+        Sinv=f(np.linalg.inv(tr.K + a0 * tr.M + a1 * tr.C)), Z=f(stepper.Z), Zc=f(stepper.Zc), Zk=f(stepper.Zk),
+        Gq=f(stepper.Gq), X=f(stepper.X), Xinv=f(stepper.Xinv if hertz else np.zeros_like(stepper.X)),
+        Xd=f(stepper.Xd), X2=f(np.diag(V * tr.wheel_damping + 2 * V * a1 * tr.wheel_mass) - V * stepper.H2),
+        Mu=f(a0 * tr.M + a1 * tr.C), Mv=f(a2 * tr.M + a4 * tr.C), Ma=f(a3 * tr.M + a5 * tr.C), M=f(tr.M), C=f(tr.C),
+        K=f(tr.K), Kc=f(tr.Kc), Cc=f(tr.Cc), m=f(tr.wheel_mass), c1=f(tr.wheel_damping), k1=f(tr.wheel_stiffness),
+        Ps=f(tr.static_load), x0=f(tr.x0), dofs=_offsets(tr.dofs), wheels=_offsets(tr.wheels))
+    difference = np.zeros((coupling.W, coupling.W))  # the beam residual's T(x_i - x_j): constant as the wheels move together
+    if kernel.kind == SINE and coupling.correction:
+        from runtime.tracks.beam import periodic_hermite
+
+        difference = periodic_hermite(tr.x0[:, None] - tr.x0[None, :], kernel.params[2], *kernel.residual,
+                                      kernel.params[3])
+    track = Track(kernel.kind, kernel.params, kernel.nodes, kernel.values, kernel.slopes, kernel.residual,
+                  f(difference), f(stepper.D), f(stepper.Lam), f(1.0 / stepper.Lam))
+    step = Step(float(V), float(coupling.convective), *map(float, nm.coefficients), float(nm.dt), float(nm.gamma),
+                float(coupling.correction))
+    return vehicle, track, step
+
+
+def work(N: int, W: int) -> Work:
+    return Work(np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)),
+                np.zeros((W, W)), np.zeros((W, W)), np.zeros(W, dtype=np.int64), np.full(W, -1),
+                np.zeros((W, 8)), np.zeros((6, W)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -76,38 +129,10 @@ class CompiledStepper(StructuredStepper):
     def __init__(self, coupling, newmark):
         super().__init__(coupling, newmark)
         _announce_compilation()
-        kernel = track_kernel(coupling.track, coupling.correction)
-        if kernel is None:
-            raise TypeError(f"no compiled shapes for {type(coupling.track).__name__}")
-        self.kernel = kernel
-        tr, nm, V = coupling.train, newmark, coupling.train.speed
-        a0, a1, a2, a3, a4, a5 = nm.coefficients
-        inverse = np.linalg.inv(tr.K + a0 * tr.M + a1 * tr.C)
-        # M (a0 u + a2 v + a3 a) + C (a1 u + a4 v + a5 a) = Mu u + Mv v + Ma a; every vehicle matrix is
-        # block diagonal by car, and the kernel multiplies only the blocks (offsets of each car's DOFs, wheels)
-        named = {"Sinv": inverse, "Z": self.Z, "Zc": self.Zc, "Zk": self.Zk, "Gq": self.Gq, "X": self.X,
-                 "Xinv": np.linalg.inv(self.X), "Xd": self.Xd, "Q": np.linalg.solve(self.X, self.Xd),
-                 "X2": np.diag(V * tr.wheel_damping + 2 * V * a1 * tr.wheel_mass) - V * self.H2, "D": self.D,
-                 "Lam": self.Lam, "Mu": a0 * tr.M + a1 * tr.C, "Mv": a2 * tr.M + a4 * tr.C, "Ma": a3 * tr.M + a5 * tr.C,
-                 "Kc": tr.Kc, "Cc": tr.Cc, "m": tr.wheel_mass, "c1": tr.wheel_damping, "k1": tr.wheel_stiffness,
-                 "Ps": tr.static_load, "x0": tr.x0}
+        self.vehicle, self.track, self.step_constants = run_constants(coupling, newmark, self)
         if coupling.contact is not None:
-            named["delta_s"] = coupling.static_compression
-        order = HERTZ_CONSTANTS if coupling.contact is not None else CONSTANTS
-        self.constants = tuple(np.ascontiguousarray(named[key], dtype=float) for key in order)
-        self.blocks = (_offsets(tr.dofs), _offsets(tr.wheels))
-        # the beam residual's T(x_i - x_j): the wheels move together, so it is constant
-        self.difference = np.zeros((coupling.W, coupling.W))
-        if kernel.kind == SINE and coupling.correction:
-            from runtime.tracks.beam import periodic_hermite
-
-            h, period = kernel.params[2], kernel.params[3]
-            self.difference = periodic_hermite(tr.x0[:, None] - tr.x0[None, :], h, *kernel.residual, period)
-        if coupling.contact is None:
-            self.scalars = np.array([V, coupling.convective, *nm.coefficients, nm.dt, nm.gamma, float(coupling.correction)])
-        else:
-            self.scalars = np.array([V, *nm.coefficients, nm.dt, nm.gamma, float(coupling.correction),
-                                     coupling.contact.constant, contact_tolerance(coupling), MAX_ITERATIONS])
+            self.hertz = np.array([coupling.contact.constant, contact_tolerance(coupling), MAX_ITERATIONS])
+            self.static_compression = np.ascontiguousarray(coupling.static_compression, dtype=float)
 
     def advance(self, i0: int, steps: int, u, v, a, every: int):
         """Steps i0+1 .. i0+steps; returns (u, v, a, records, failed) with the rows of the steps i % every == 0."""
@@ -119,13 +144,13 @@ class CompiledStepper(StructuredStepper):
         out = {"u": np.empty((rows.size, c.size)), "acc": np.empty((rows.size, c.nq)), "P": np.empty((rows.size, c.W)),
                "z": np.empty((rows.size, c.W))}
         u, v, a = u.copy(), v.copy(), a.copy()
-        k = self.kernel
+        wk = work(c.N, c.W)
         if c.contact is not None:
             out["delta"] = np.empty((rows.size, c.W))
             status = np.zeros(1, dtype=np.int64)
-            failed = _advance_hertz(times, r, u, v, a, c.nq, k.kind, k.params, k.nodes, k.values, k.slopes, k.residual,
-                                    self.difference, *self.constants, *self.blocks, self.scalars, rows, out["u"],
-                                    out["acc"], out["P"], out["z"], out["delta"], status)
+            failed = _advance_hertz(times, r, u, v, a, c.nq, self.vehicle, self.track, self.step_constants, wk,
+                                    self.static_compression, self.hertz, rows, out["u"], out["acc"], out["P"],
+                                    out["z"], out["delta"], status)
             if status[0] == 2:
                 step = i0 + failed + 1
                 raise SimulationError(f"the Hertz contact did not converge at step {step} (t = {step * self.newmark.dt:.6g} "
@@ -136,9 +161,8 @@ class CompiledStepper(StructuredStepper):
             load_q = np.ascontiguousarray(r @ tr.Kc.T + V * (dr @ tr.Cc.T))
             load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
                                           - V**2 * tr.wheel_mass * ddr)
-            failed = _advance(times, r, dr, ddr, load_q, load_w, u, v, a, c.nq, k.kind, k.params, k.nodes, k.values,
-                              k.slopes, k.residual, self.difference, *self.constants, *self.blocks, self.scalars, rows,
-                              out["u"], out["acc"], out["P"], out["z"])
+            failed = _advance(times, r, dr, ddr, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
+                              self.step_constants, wk, rows, out["u"], out["acc"], out["P"], out["z"])
         if failed >= 0:
             out = {key: value[rows < failed] for key, value in out.items()}
         return u, v, a, out, failed
@@ -164,7 +188,14 @@ def _offsets(names) -> np.ndarray:
     return np.searchsorted(cars, np.arange(max(cars) + 2)).astype(np.int64)
 
 
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
+# --- small linear algebra --------------------------------------------------------------------------
+
+# Reassociation and fused multiply-adds only (no assumption about NaN or infinity), so that the
+# reductions vectorise and a non-finite state still shows in the checks of the sweeps.
+_FAST = {"reassoc", "contract"}
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _block_dot(A, x, out, rows, cols, transpose):
     """out = A x (or A^T x) for A block diagonal with blocks rows[k]:rows[k+1] x cols[k]:cols[k+1]."""
     for k in range(rows.size - 1):
@@ -182,16 +213,86 @@ def _block_dot(A, x, out, rows, cols, transpose):
                 out[i] = t
 
 
+@numba.njit(cache=True, fastmath=_FAST)
+def _lu_factor(A, pivots):
+    """A = P^T L U in place (partial pivoting, rows swapped whole; L unit lower below the diagonal)."""
+    n = A.shape[0]
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > abs(A[p, k]):
+                p = i
+        pivots[k] = p
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, n):
+            f = A[i, k] * inv
+            A[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    A[i, j] -= f * A[k, j]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _lu_solve(A, pivots, b):
+    """x = A^-1 b from the factors of _lu_factor; b is overwritten and returned."""
+    n = b.size
+    for k in range(n):
+        p = pivots[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(n):
+        t = b[i]
+        for j in range(i):
+            t -= A[i, j] * b[j]
+        b[i] = t
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for j in range(i + 1, n):
+            t -= A[i, j] * b[j]
+        b[i] = t / A[i, i]
+    return b
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _lu_solve_transposed(A, pivots, b):
+    """x = A^-T b from the factors of _lu_factor (A^T = U^T L^T P); b is overwritten and returned."""
+    n = b.size
+    for i in range(n):
+        t = b[i]
+        for j in range(i):
+            t -= A[j, i] * b[j]
+        b[i] = t / A[i, i]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for j in range(i + 1, n):
+            t -= A[j, i] * b[j]
+        b[i] = t
+    for k in range(n - 1, -1, -1):
+        p = pivots[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    return b
+
+
+# --- the track at the wheels -------------------------------------------------------------------------
+
 @numba.njit(cache=True)
-def _shapes(x, kind, params, nodes, values, slopes, derivatives, Phi, dPhi, ddPhi, work, element, basis):
-    """Phi[n, w] = Phi_n(x_w), and its x-derivatives when ``derivatives``; zero outside 0 <= x <= length.
-    The sine recurrence runs over the modes with the wheels innermost (vectorised). For Hermite shapes
-    each wheel's element (-1 outside) and its four basis values (on w_e, theta_e, w_e+1, theta_e+1) go
-    to ``element`` and ``basis``."""
+def _shapes(x, trk, derivatives, third, wk):
+    """Phi[n, w] = Phi_n(x_w), with ``derivatives`` Phi' and Phi'', with ``third`` Phi''' too; zero outside
+    0 <= x <= length. The sine recurrence runs over the modes with the wheels innermost (vectorised). For
+    Hermite shapes each wheel's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1,
+    theta_e+1, then their x-derivatives) go to ``wk.element`` and ``wk.basis``."""
+    Phi, dPhi, ddPhi, d3Phi = wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi
     N, W = Phi.shape
+    params = trk.params
     length = params[1]
-    if kind == 0:
-        amp, two_cos, s_prev, s_n, c_prev, c_n = work[0], work[1], work[2], work[3], work[4], work[5]
+    derivatives = derivatives or third
+    if trk.kind == SINE:
+        amp, two_cos, s_prev, s_n, c_prev, c_n = (wk.scratch[0], wk.scratch[1], wk.scratch[2], wk.scratch[3],
+                                                  wk.scratch[4], wk.scratch[5])
         for w in range(W):
             theta = np.pi * x[w] / length
             amp[w] = params[0] if 0.0 <= x[w] <= length else 0.0
@@ -208,14 +309,19 @@ def _shapes(x, kind, params, nodes, values, slopes, derivatives, Phi, dPhi, ddPh
                     ddPhi[n, w] = -k * k * Phi[n, w]
                     t = two_cos[w] * c_n[w] - c_prev[w]
                     c_prev[w], c_n[w] = c_n[w], t
+                if third:
+                    for w in range(W):
+                        d3Phi[n, w] = -k * k * dPhi[n, w]
         return
+    nodes, values, slopes = trk.nodes, trk.values, trk.slopes
     for w in range(W):
         if x[w] < 0.0 or x[w] > length:
             Phi[:, w] = 0.0
-            if derivatives:
-                dPhi[:, w] = 0.0
-                ddPhi[:, w] = 0.0
-            element[w] = -1
+            dPhi[:, w] = 0.0
+            ddPhi[:, w] = 0.0
+            d3Phi[:, w] = 0.0
+            wk.basis[w] = 0.0
+            wk.element[w] = -1
             continue
         e = min(max(np.searchsorted(nodes, x[w], side="right") - 1, 0), nodes.size - 2)
         h = nodes[e + 1] - nodes[e]
@@ -223,342 +329,422 @@ def _shapes(x, kind, params, nodes, values, slopes, derivatives, Phi, dPhi, ddPh
         h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
         d00, d10, d01, d11 = (6 * t**2 - 6 * t) / h, 3 * t**2 - 4 * t + 1, (-6 * t**2 + 6 * t) / h, 3 * t**2 - 2 * t
         e00, e10, e01, e11 = (12 * t - 6) / h**2, (6 * t - 4) / h, (-12 * t + 6) / h**2, (6 * t - 2) / h
-        element[w] = e
-        basis[w, 0], basis[w, 1], basis[w, 2], basis[w, 3] = h00, h10 * h, h01, h11 * h
+        wk.element[w] = e
+        b = wk.basis[w]
+        b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7] = h00, h10 * h, h01, h11 * h, d00, d10, d01, d11
         for n in range(N):
             a0, b0, a1, b1 = values[e, n], slopes[e, n], values[e + 1, n], slopes[e + 1, n]
             Phi[n, w] = h00 * a0 + h10 * h * b0 + h01 * a1 + h11 * h * b1
             if derivatives:
                 dPhi[n, w] = d00 * a0 + d10 * b0 + d01 * a1 + d11 * b1
                 ddPhi[n, w] = e00 * a0 + e10 * b0 + e01 * a1 + e11 * b1
+            if third:
+                d3Phi[n, w] = 12 * (a0 - a1) / h**3 + 6 * (b0 + b1) / h**2
 
 
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _beam_residual(x, length, h, values, slopes, difference, R):
-    """R[i, j] = T(x_i - x_j) - T(x_i + x_j) of the beam (runtime/tracks/beam.py), zero for a wheel off the
-    section. The first term is ``difference`` (constant while the wheels move together); the second comes
-    from the table of T by cubic Hermite (as runtime.tracks.beam.periodic_hermite, 0 <= x_i + x_j <= 2L)."""
+@numba.njit(cache=True, fastmath=_FAST)
+def hermite_table(s, h, values, slopes, derivative):
+    """The cubic Hermite interpolant of a table on the nodes j h (value and slope per node) at s >= 0,
+    or its derivative in s (``derivative``): runtime.tracks.beam.periodic_hermite for one point."""
+    u = s / h
+    k = min(int(u), values.size - 2)
+    t = u - k
+    t2 = t * t
+    t3 = t2 * t
+    if derivative:
+        return ((6 * t2 - 6 * t) * values[k] / h + (3 * t2 - 4 * t + 1) * slopes[k]
+                + (6 * t - 6 * t2) * values[k + 1] / h + (3 * t2 - 2 * t) * slopes[k + 1])
+    return ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
+            + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _residual(x, trk, wk):
+    """wk.R[i, j] = R(x_i, x_j), zero for a wheel off the section. Beam: T(x_i - x_j) - T(x_i + x_j), the
+    first term ``trk.difference`` (constant while the wheels move together), the second from the table of T
+    (hermite_table, inlined); Hermite track: h_i^T G h_j, G the rail DOFs' residual flexibility and h_w the
+    basis of wheel w."""
+    R = wk.R
     W = x.size
-    inv_h = 1.0 / h
-    top = values.size - 2
-    for i in range(W):
-        xi = x[i]
-        for j in range(i, W):
-            xj = x[j]
-            value = 0.0
-            if 0.0 <= xi <= length and 0.0 <= xj <= length:
-                u = (xi + xj) * inv_h
-                k = min(int(u), top)
-                t = u - k
-                t2 = t * t
-                t3 = t2 * t
-                value = difference[i, j] - ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
-                                            + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
-            R[i, j] = value
-            R[j, i] = value
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _hermite_residual(residual, element, basis, R):
-    """R[i, j] = h_i^T G h_j, G the rail DOFs' residual flexibility, h_w the Hermite basis of wheel w's element
-    (``element`` -1: off the section, zero)."""
-    W = element.size
+    if trk.kind == SINE:
+        length, h = trk.params[1], trk.params[2]
+        values, slopes = trk.residual[0], trk.residual[1]
+        inv_h, top = 1.0 / h, values.size - 2
+        for i in range(W):
+            for j in range(i, W):
+                value = 0.0
+                if 0.0 <= x[i] <= length and 0.0 <= x[j] <= length:
+                    u = (x[i] + x[j]) * inv_h
+                    k = min(int(u), top)
+                    t = u - k
+                    t2 = t * t
+                    t3 = t2 * t
+                    value = trk.difference[i, j] - ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
+                                                    + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
+                R[i, j] = value
+                R[j, i] = value
+        return
     for i in range(W):
         for j in range(i, W):
             value = 0.0
-            if element[i] >= 0 and element[j] >= 0:
-                p, q = 2 * element[i], 2 * element[j]
+            if wk.element[i] >= 0 and wk.element[j] >= 0:
+                p, q = 2 * wk.element[i], 2 * wk.element[j]
                 for a in range(4):
                     t = 0.0
                     for b in range(4):
-                        t += residual[p + a, q + b] * basis[j, b]
-                    value += basis[i, a] * t
+                        t += trk.residual[p + a, q + b] * wk.basis[j, b]
+                    value += wk.basis[i, a] * t
             R[i, j] = value
             R[j, i] = value
 
 
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _lu_solve(A, b):
-    """x = A^-1 b by Gaussian elimination with partial pivoting; A and b are overwritten."""
-    n = b.size
-    for k in range(n):
-        p = k
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > abs(A[p, k]):
-                p = i
-        if p != k:
-            for j in range(n):
-                A[k, j], A[p, j] = A[p, j], A[k, j]
-            b[k], b[p] = b[p], b[k]
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            f = A[i, k] * inv
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= f * A[k, j]
-                b[i] -= f * b[k]
-    for i in range(n - 1, -1, -1):
-        t = b[i]
-        for j in range(i + 1, n):
-            t -= A[i, j] * b[j]
-        b[i] = t / A[i, i]
-    return b
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _cholesky_solve(A, b):
-    """x = A^-1 b for symmetric positive definite A; A is overwritten by its Cholesky factor L
-    (lower triangle, rows contiguous so that the inner sums vectorise)."""
-    n = b.size
-    for j in range(n):
-        d = A[j, j]
-        for k in range(j):
-            d -= A[j, k] * A[j, k]
-        d = np.sqrt(d)
-        A[j, j] = d
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= A[i, k] * A[j, k]
-            A[i, j] = t / d
-    x = b.copy()
-    for i in range(n):
-        t = x[i]
-        for k in range(i):
-            t -= A[i, k] * x[k]
-        x[i] = t / A[i, i]
-    for i in range(n - 1, -1, -1):
-        t = x[i]
-        for k in range(i + 1, n):
-            t -= A[k, i] * x[k]
-        x[i] = t / A[i, i]
-    return x
-
-
-# Reassociation and fused multiply-adds only (no assumption about NaN or infinity), so that these
-# reductions vectorise and a non-finite state still shows in the checks of _advance.
-_FAST = {"reassoc", "contract"}
-
+# --- the compatibility step ----------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _load_modes(Phi, forces, mu_A, D, cu_A, inv_lam, b, LPhi, rhs):
-    """One pass over the modes: b = mu_A + D cu_A + Phi forces, LPhi = Lambda^-1 Phi, rhs = LPhi^T b."""
-    N, W = Phi.shape
-    rhs[:] = 0.0
+def _operator(x, veh, trk, s, wk, third):
+    """Everything the solve needs at the wheel positions x: the shapes (with their derivatives in the full
+    formulation, and Phi''' with ``third``), R, Lambda^-1 Phi, and the LU factors of the W x W system
+    I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
+    (runtime.coupling.StructuredStepper)."""
+    full = s.e != 0.0
+    _shapes(x, trk, full, third, wk)
+    if s.correction:
+        _residual(x, trk, wk)
+    N, W = wk.Phi.shape
     for n in range(N):
-        bn = mu_A[n] + D[n] * cu_A[n]
         for w in range(W):
-            bn += Phi[n, w] * forces[w]
-        b[n] = bn
-        for w in range(W):
-            LPhi[n, w] = Phi[n, w] * inv_lam[n]
-            rhs[w] += bn * LPhi[n, w]
+            wk.LPhi[n, w] = wk.Phi[n, w] * trk.inv_lam[n]
+    system = np.dot(veh.X, np.dot(wk.Phi.T, wk.LPhi))
+    if full:
+        system += np.dot(veh.X2, np.dot(wk.dPhi.T, wk.LPhi))
+        system += (s.V * s.V * veh.m)[:, None] * np.dot(wk.ddPhi.T, wk.LPhi)
+    if s.correction:
+        system += np.dot(veh.Xd, wk.R)
+    for w in range(W):
+        system[w, w] += 1.0
+    wk.system[:] = system
+    _lu_factor(wk.system, wk.pivots)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _solve_modes(Phi, b, z, inv_lam, A, at_wheels_A):
-    """One pass again: A = Lambda^-1 (b - Phi z), and Phi^T A for the vehicle."""
-    N, W = Phi.shape
-    at_wheels_A[:] = 0.0
+def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
+    """M mu + C cu of the compatibility step in the slots (f_q, w, b_A) (no loads; b_d = 0), mu and cu the
+    Newmark predictors (a0 u + a2 v + a3 a, a1 u + a4 v + a5 a) of q and A:
+
+        f_q = M mu_q + C cu_q - Cc Phi^T cu_A,   b_A = mu_A + D cu_A
+        w = m Phi^T mu_A + c1 Phi^T cu_A - Cc^T cu_q (+ 2 V m Phi'^T cu_A in the full formulation)"""
+    N = trk.Lam.size
+    modal = np.empty((2, N))
     for n in range(N):
-        an = b[n]
-        for w in range(W):
-            an -= Phi[n, w] * z[w]
-        an *= inv_lam[n]
-        A[n] = an
-        for w in range(W):
-            at_wheels_A[w] += Phi[n, w] * an
+        un, vn, an = u[nq + n], v[nq + n], a[nq + n]
+        modal[0, n] = s.a0 * un + s.a2 * vn + s.a3 * an
+        modal[1, n] = s.a1 * un + s.a4 * vn + s.a5 * an
+        b_A[n] = modal[0, n] + trk.D[n] * modal[1, n]
+    cu_q = np.empty(nq)
+    for k in range(nq):
+        cu_q[k] = s.a1 * u[k] + s.a4 * v[k] + s.a5 * a[k]
+    at_wheels = np.dot(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
+    t_q = np.empty(nq)
+    _block_dot(veh.Mu, u, f_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.Mv, v, t_q, veh.dofs, veh.dofs, False)
+    f_q += t_q
+    _block_dot(veh.Ma, a, t_q, veh.dofs, veh.dofs, False)
+    f_q += t_q
+    _block_dot(veh.Cc, at_wheels[1], t_q, veh.dofs, veh.wheels, False)
+    f_q -= t_q
+    _block_dot(veh.Cc, cu_q, w, veh.dofs, veh.wheels, True)
+    w[:] = veh.m * at_wheels[0] + veh.c1 * at_wheels[1] - w
+    if s.e != 0.0:
+        w += 2.0 * s.V * veh.m * np.dot(modal[1], wk.dPhi)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _newmark_update(u, v, a, new, dynamic, a0, a2, a3, dt, gamma):
+def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d):
+    """(q, A, d) = S^-1 [f_q; b_A + Phi w; b_d + R w] by StructuredStepper's elimination:
+
+        y = S_qq^-1 f_q,  P_k = w + Gq^T y,  L_b = Lambda^-1 (b_A + Phi P_k)
+        (I + Y Lambda^-1 Phi + Xd R) z = Y L_b + Xd (R P_k + b_d)
+        A = L_b - Lambda^-1 Phi z,  d = R (P_k - z) + b_d,  q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d"""
+    nq, N = f_q.size, b_A.size
+    full = s.e != 0.0
+    y, P_k = np.empty(nq), np.empty(w.size)
+    _block_dot(veh.Sinv, f_q, y, veh.dofs, veh.dofs, False)
+    _block_dot(veh.Gq, y, P_k, veh.dofs, veh.wheels, True)
+    P_k += w
+    L_b, Phi_Lb = np.empty(N), np.zeros(w.size)
+    for n in range(N):  # L_b and Phi^T L_b in one pass over the modes
+        t = b_A[n]
+        for k in range(P_k.size):
+            t += wk.Phi[n, k] * P_k[k]
+        t *= trk.inv_lam[n]
+        L_b[n] = t
+        for k in range(P_k.size):
+            Phi_Lb[k] += wk.Phi[n, k] * t
+    z = np.dot(veh.X, Phi_Lb)
+    if full:
+        z += np.dot(veh.X2, np.dot(L_b, wk.dPhi)) + s.V * s.V * veh.m * np.dot(L_b, wk.ddPhi)
+    if s.correction:
+        z += np.dot(veh.Xd, np.dot(wk.R, P_k) + b_d)
+    _lu_solve(wk.system, wk.pivots, z)
+    at_wheels = np.zeros(z.size)
+    for n in range(N):  # A and Phi^T A in one pass
+        t = L_b[n]
+        for k in range(z.size):
+            t -= wk.LPhi[n, k] * z[k]
+        A[n] = t
+        for k in range(z.size):
+            at_wheels[k] += wk.Phi[n, k] * t
+    _block_dot(veh.Z, at_wheels, q, veh.dofs, veh.wheels, False)
+    q += y
+    t_q = np.empty(nq)
+    if s.correction:
+        d[:] = np.dot(wk.R, P_k - z) + b_d
+        _block_dot(veh.Zk, d, t_q, veh.dofs, veh.wheels, False)
+        q += t_q
+    else:
+        d[:] = 0.0
+    if full:
+        _block_dot(veh.Zc, np.dot(A, wk.dPhi), t_q, veh.dofs, veh.wheels, False)
+        q += s.e * s.V * t_q
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar):
+    """The transpose of _solve: (f_bar, bA_bar, bd_bar) = S^-T [q_bar; A_bar; d_bar], and w_bar =
+    Phi^T bA_bar + R bd_bar (the adjoint of the wheel-force slot). _solve's lines in reverse order."""
+    nq, N, W = q_bar.size, A_bar.size, d_bar.size
+    full = s.e != 0.0
+    y_bar = q_bar.copy()
+    A_t, d_t, t_w = A_bar.copy(), d_bar.copy(), np.empty(W)
+    _block_dot(veh.Z, q_bar, t_w, veh.dofs, veh.wheels, True)  # q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d
+    A_t += np.dot(wk.Phi, t_w)
+    if full:
+        _block_dot(veh.Zc, q_bar, t_w, veh.dofs, veh.wheels, True)
+        A_t += s.e * s.V * np.dot(wk.dPhi, t_w)
+    Pk_bar, z_bar = np.zeros(W), np.zeros(W)
+    bd_bar[:] = 0.0
+    if s.correction:  # d = R (P_k - z) + b_d
+        _block_dot(veh.Zk, q_bar, t_w, veh.dofs, veh.wheels, True)
+        d_t += t_w
+        bd_bar[:] = d_t
+        Pk_bar += np.dot(wk.R, d_t)
+        z_bar -= np.dot(wk.R, d_t)
+    z_bar -= np.dot(A_t, wk.LPhi)  # A = L_b - Lambda^-1 Phi z
+    _lu_solve_transposed(wk.system, wk.pivots, z_bar)  # z = M_z^-1 rhs
+    Lb_bar = A_t + np.dot(wk.Phi, np.dot(veh.X.T, z_bar))  # rhs = Y L_b + Xd (R P_k + b_d)
+    if full:
+        Lb_bar += np.dot(wk.dPhi, np.dot(veh.X2.T, z_bar)) + np.dot(wk.ddPhi, s.V * s.V * veh.m * z_bar)
+    if s.correction:
+        t_w = np.dot(veh.Xd.T, z_bar)
+        Pk_bar += np.dot(wk.R, t_w)
+        bd_bar += t_w
+    for n in range(N):  # L_b = Lambda^-1 (b_A + Phi P_k)
+        bA_bar[n] = Lb_bar[n] * trk.inv_lam[n]
+    Pk_bar += np.dot(bA_bar, wk.Phi)
+    w_bar[:] = Pk_bar  # P_k = w + Gq^T y
+    t_q = np.empty(nq)
+    _block_dot(veh.Gq, Pk_bar, t_q, veh.dofs, veh.wheels, False)
+    y_bar += t_q
+    _block_dot(veh.Sinv, y_bar, f_bar, veh.dofs, veh.dofs, False)  # y = S_qq^-1 f_q (S_qq symmetric)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, u_bar, v_bar, a_bar):
+    """The transpose of _rhs, added to (u_bar, v_bar, a_bar) (q and A entries)."""
+    N = bA_bar.size
+    mu_q, cu_q, t_w = np.empty(nq), np.empty(nq), np.empty(w_bar.size)
+    _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, False)
+    t_q = np.empty(nq)
+    _block_dot(veh.Cc, w_bar, t_q, veh.dofs, veh.wheels, False)
+    cu_q -= t_q
+    _block_dot(veh.Cc, f_bar, t_w, veh.dofs, veh.wheels, True)
+    mu_A = bA_bar + np.dot(wk.Phi, veh.m * w_bar)
+    cu_A = trk.D * bA_bar + np.dot(wk.Phi, veh.c1 * w_bar - t_w)
+    if s.e != 0.0:
+        cu_A += np.dot(wk.dPhi, 2.0 * s.V * veh.m * w_bar)
+    for k in range(nq):
+        u_bar[k] += s.a0 * mu_q[k] + s.a1 * cu_q[k]
+        v_bar[k] += s.a2 * mu_q[k] + s.a4 * cu_q[k]
+        a_bar[k] += s.a3 * mu_q[k] + s.a5 * cu_q[k]
+    for n in range(N):
+        u_bar[nq + n] += s.a0 * mu_A[n] + s.a1 * cu_A[n]
+        v_bar[nq + n] += s.a2 * mu_A[n] + s.a4 * cu_A[n]
+        a_bar[nq + n] += s.a3 * mu_A[n] + s.a5 * cu_A[n]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _newmark_update(u, v, a, new, dynamic, s):
     """a_new = a0 (u_new - u) - a2 v - a3 a, v += dt ((1 - gamma) a + gamma a_new), u = u_new, for the first
     ``dynamic`` unknowns; the rest (d, or delta with Hertz contact) are algebraic: set, with zero rates.
 
     Values below TINY in magnitude are set to zero: a free vibration left behind by the train decays
     into subnormal numbers, whose arithmetic is many times slower, and nothing physical is that small."""
     for k in range(dynamic):
-        acc = a0 * (new[k] - u[k]) - a2 * v[k] - a3 * a[k]
-        vel = v[k] + dt * ((1.0 - gamma) * a[k] + gamma * acc)
+        acc = s.a0 * (new[k] - u[k]) - s.a2 * v[k] - s.a3 * a[k]
+        vel = v[k] + s.dt * ((1.0 - s.gamma) * a[k] + s.gamma * acc)
         u[k] = new[k] if abs(new[k]) > TINY else 0.0
         v[k] = vel if abs(vel) > TINY else 0.0
         a[k] = acc if abs(acc) > TINY else 0.0
     for k in range(dynamic, u.size):
         u[k] = new[k]
+        v[k] = 0.0
+        a[k] = 0.0
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _wheels(veh, s, wk, u, v, a, nq, r, dr, ddr, static, z, zd, zdd, P):
+    """The wheels by compatibility at a state: z = Phi^T A + d + r, z' and z'' (runtime.coupling.Coupling.wheels),
+    and their force P = P_s + Kc^T q + Cc^T q' - k1 z - c1 z' - m z'' (P_s = ``static``: zero for a tangent)."""
+    N, W = wk.Phi.shape
+    A, vA, aA = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
+    z[:] = np.dot(A, wk.Phi) + u[nq + N:] + r
+    zd[:] = np.dot(vA, wk.Phi) + s.V * dr
+    zdd[:] = np.dot(aA, wk.Phi) + s.V * s.V * ddr
+    if s.e != 0.0:
+        zd += s.V * np.dot(A, wk.dPhi)
+        zdd += 2.0 * s.V * np.dot(vA, wk.dPhi) + s.V * s.V * np.dot(A, wk.ddPhi)
+    t_w = np.empty(W)
+    _block_dot(veh.Kc, u[:nq], P, veh.dofs, veh.wheels, True)
+    _block_dot(veh.Cc, v[:nq], t_w, veh.dofs, veh.wheels, True)
+    P += static + t_w - veh.k1 * z - veh.c1 * zd - veh.m * zdd
 
 
 @numba.njit(cache=True)
-def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, kind, params, nodes, values, slopes, residual,
-             difference, Sinv, Z, Zc, Zk, Gq, X, Xinv, Xd, Q, X2, D, Lam, Mu, Mv, Ma, Kc, Cc, m, c1, k1, Ps, x0, dofs, wheels, scalars, rows,
-             out_u, out_acc, out_P, out_z):
-    """The steps of StructuredStepper.step (see there for the equations), in place on u, v, a.
-
-    In the paper's formulation without the correction Y = X Phi^T with X symmetric positive definite
-    (the Schur complement of the vehicle's effective matrix on its wheels), so the W x W system is
-    taken as (X^-1 + Phi^T Lambda^-1 Phi) z = Phi^T Lambda^-1 b, symmetric positive definite
-    (Cholesky); with the correction X^-1 + Phi^T Lambda^-1 Phi + X^-1 Xd R, and in the full formulation
-    the whole system, by LU."""
-    V, e, a0, a1, a2, a3, a4, a5, dt, gamma, correction = scalars
-    W, N = x0.size, Lam.size
-    full = e != 0.0
-    Phi, dPhi, ddPhi, LPhi = np.empty((N, W)), np.empty((N, W)), np.empty((N, W)), np.empty((N, W))
-    work, element, basis, R = np.empty((6, W)), np.full(W, -1), np.zeros((W, 4)), np.zeros((W, W))
-    b, A, rhs, at_wheels_A = np.empty(N), np.empty(N), np.empty(W), np.empty(W)
-    modal = np.empty((2, N))  # the predictors (a0 u + a2 v + a3 a, a1 u + a4 v + a5 a) of the modes
-    cu_q, f_q, y, q, t_q = np.empty(nq), np.empty(nq), np.empty(nq), np.empty(nq), np.empty(nq)
-    yG, Cc_cu, d, new = np.empty(W), np.empty(W), np.zeros(W), np.empty(u.size)
-    inv_lam = 1.0 / Lam
-    eye = np.eye(W)
+def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u, out_acc, out_P, out_z):
+    """The steps of StructuredStepper.step, in place on u, v, a: per step _operator, _rhs with the loads
+    (f_q += Kc r + V Cc r', w += P_s - k1 r - V c1 r' - V^2 m r''), _solve and the Newmark update. Records the
+    steps ``rows``; returns the index of the first step whose state is not finite, -1 for none."""
+    N, W = trk.Lam.size, veh.x0.size
+    f_q, w, b_A, b_d = np.empty(nq), np.empty(W), np.empty(N), np.zeros(W)
+    q, A, d, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(u.size)
+    z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     row = 0
     for i in range(times.size):
-        x = x0 + V * times[i]
-        _shapes(x, kind, params, nodes, values, slopes, full, Phi, dPhi, ddPhi, work, element, basis)
-        if correction:
-            if kind == SINE:
-                _beam_residual(x, params[1], params[2], residual[0], residual[1], difference, R)
-            else:
-                _hermite_residual(residual, element, basis, R)
-        for n in range(N):
-            un, vn, an = u[nq + n], v[nq + n], a[nq + n]
-            modal[0, n] = a0 * un + a2 * vn + a3 * an
-            modal[1, n] = a1 * un + a4 * vn + a5 * an
-        for k in range(nq):
-            cu_q[k] = a1 * u[k] + a4 * v[k] + a5 * a[k]
-        mu_A, cu_A = modal[0], modal[1]
-        at_wheels = np.dot(modal, Phi)  # (Phi^T mu_A, Phi^T cu_A)
-        Phi_cu = at_wheels[1]
-        # f_q = Kc r + V Cc r' + M mu_q + C cu_q - Cc Phi^T cu_A, block by block
-        _block_dot(Mu, u, f_q, dofs, dofs, False)
-        _block_dot(Mv, v, t_q, dofs, dofs, False)
-        f_q += t_q
-        _block_dot(Ma, a, t_q, dofs, dofs, False)
-        f_q += t_q
-        _block_dot(Cc, Phi_cu, t_q, dofs, wheels, False)
-        f_q += load_q[i] - t_q
-        _block_dot(Cc, cu_q, Cc_cu, dofs, wheels, True)
-        _block_dot(Sinv, f_q, y, dofs, dofs, False)
-        _block_dot(Gq, y, yG, dofs, wheels, True)
-        forces = load_w[i] + m * at_wheels[0] + c1 * Phi_cu - Cc_cu + yG  # P_k
-        if full:
-            forces += 2.0 * V * m * np.dot(cu_A, dPhi)
-        _load_modes(Phi, forces, mu_A, D, cu_A, inv_lam, b, LPhi, rhs)
-        if full:  # Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi / dx^k)^T Lambda^-1 Phi
-            bL = b * inv_lam
-            system = eye + np.dot(X, np.dot(Phi.T, LPhi)) + np.dot(X2, np.dot(dPhi.T, LPhi))
-            system += (V * V * m)[:, None] * np.dot(ddPhi.T, LPhi)
-            right = np.dot(X, rhs) + np.dot(X2, np.dot(bL, dPhi)) + V * V * m * np.dot(bL, ddPhi)
-            if correction:
-                XR = np.dot(Xd, R)
-                system += XR
-                right += np.dot(XR, forces)
-            z = _lu_solve(system, right)
-        elif correction:  # X^-1 (I + X G + Xd R) = X^-1 + G + Q R, Q = X^-1 Xd
-            QR = np.dot(Q, R)
-            z = _lu_solve(Xinv + np.dot(Phi.T, LPhi) + QR, rhs + np.dot(QR, forces))
-        else:
-            z = _cholesky_solve(Xinv + np.dot(Phi.T, LPhi), rhs)
-        _solve_modes(Phi, b, z, inv_lam, A, at_wheels_A)
-        _block_dot(Z, at_wheels_A, q, dofs, wheels, False)
-        q += y
-        if correction:
-            d[:] = np.dot(R, forces - z)
-            _block_dot(Zk, d, t_q, dofs, wheels, False)
-            q += t_q
-        if full:
-            _block_dot(Zc, np.dot(A, dPhi), t_q, dofs, wheels, False)
-            q += e * V * t_q
+        _operator(veh.x0 + s.V * times[i], veh, trk, s, wk, False)
+        _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
+        f_q += load_q[i]
+        w += load_w[i]
+        _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
         if not np.isfinite(np.sum(q) + np.sum(A)):  # a sum of finite numbers is finite unless it overflows
             return i
         new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
-        _newmark_update(u, v, a, new, nq + N, a0, a2, a3, dt, gamma)
+        _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
-            vA, aA = v[nq:nq + N], a[nq:nq + N]
-            zw = np.dot(A, Phi) + d + r[i]
-            zd = np.dot(vA, Phi) + V * dr[i]
-            zdd = np.dot(aA, Phi) + V * V * ddr[i]
-            if full:
-                zd += V * np.dot(A, dPhi)
-                zdd += 2.0 * V * np.dot(vA, dPhi) + V * V * np.dot(A, ddPhi)
+            _wheels(veh, s, wk, u, v, a, nq, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
             out_u[row] = u
             out_acc[row] = a[:nq]
-            out_P[row] = Ps + np.dot(q, Kc) + np.dot(v[:nq], Cc) - k1 * zw - c1 * zd - m * zdd
-            out_z[row] = zw
+            out_P[row] = P
+            out_z[row] = z
             row += 1
     return -1
 
 
+# --- the step with Hertz contact -------------------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _operator_hertz(x, veh, trk, s, wk, third):
+    """The shapes (derivatives with ``third``), R, Lambda^-1 Phi and, in wk.system, the flexibility the
+    wheels and the rail show to the contact forces in a step, T = X^-1 + Phi^T Lambda^-1 Phi + R."""
+    _shapes(x, trk, third, third, wk)
+    if s.correction:
+        _residual(x, trk, wk)
+    N, W = wk.Phi.shape
+    for n in range(N):
+        for w in range(W):
+            wk.LPhi[n, w] = wk.Phi[n, w] * trk.inv_lam[n]
+    T = veh.Xinv + np.dot(wk.Phi.T, wk.LPhi)
+    if s.correction:
+        T += wk.R
+    wk.system[:] = T
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A):
+    """M mu + C cu with the wheels as DOFs, u = [q; A; z; delta] (runtime.coupling, Hertz):
+
+        f_q = M mu_q + C cu_q - Cc cu_z,  f_z = m mu_z + c1 cu_z - Cc^T cu_q,  b_A = mu_A + D cu_A"""
+    N, W = trk.Lam.size, f_z.size
+    for n in range(N):
+        j = nq + n
+        b_A[n] = s.a0 * u[j] + s.a2 * v[j] + s.a3 * a[j] + trk.D[n] * (s.a1 * u[j] + s.a4 * v[j] + s.a5 * a[j])
+    cu_q, cu_z, t_q = np.empty(nq), np.empty(W), np.empty(nq)
+    for k in range(nq):
+        cu_q[k] = s.a1 * u[k] + s.a4 * v[k] + s.a5 * a[k]
+    for w in range(W):
+        j = nq + N + w
+        cu_z[w] = s.a1 * u[j] + s.a4 * v[j] + s.a5 * a[j]
+        f_z[w] = veh.m[w] * (s.a0 * u[j] + s.a2 * v[j] + s.a3 * a[j]) + veh.c1[w] * cu_z[w]
+    _block_dot(veh.Mu, u, f_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.Mv, v, t_q, veh.dofs, veh.dofs, False)
+    f_q += t_q
+    _block_dot(veh.Ma, a, t_q, veh.dofs, veh.dofs, False)
+    f_q += t_q
+    _block_dot(veh.Cc, cu_z, t_q, veh.dofs, veh.wheels, False)
+    f_q -= t_q
+    t_w = np.empty(W)
+    _block_dot(veh.Cc, cu_q, t_w, veh.dofs, veh.wheels, True)
+    f_z -= t_w
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b):
+    """The parts of the Hertz step before the contact: y = S_qq^-1 f_q, z_k = X^-1 (f_z + Gq^T y),
+    L_b = Lambda^-1 b_A; returns Phi^T L_b."""
+    W = f_z.size
+    _block_dot(veh.Sinv, f_q, y, veh.dofs, veh.dofs, False)
+    t_w = np.empty(W)
+    _block_dot(veh.Gq, y, t_w, veh.dofs, veh.wheels, True)
+    _block_dot(veh.Xinv, f_z + t_w, z_k, veh.wheels, veh.wheels, False)
+    for n in range(b_A.size):
+        L_b[n] = b_A[n] * trk.inv_lam[n]
+    return np.dot(L_b, wk.Phi)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z):
+    """The rest of the Hertz step once the contact forces P are known: A = L_b + Lambda^-1 Phi P,
+    z = z_k - X^-1 P, q = y + Z z."""
+    A[:] = L_b + np.dot(wk.LPhi, P)
+    t_w = np.empty(P.size)
+    _block_dot(veh.Xinv, P, t_w, veh.wheels, veh.wheels, False)
+    z[:] = z_k - t_w
+    _block_dot(veh.Z, z, q, veh.dofs, veh.wheels, False)
+    q += y
+
+
 @numba.njit(cache=True)
-def _advance_hertz(times, r, u, v, a, nq, kind, params, nodes, values, slopes, residual, difference, Sinv, Z, Gq,
-                   Xinv, D, Lam, Mu, Mv, Ma, Cc, m, c1, Ps, x0, delta_s, dofs, wheels, scalars, rows, out_u, out_acc,
-                   out_P, out_z, out_delta, status):
-    """The steps of StructuredStepper._hertz_step (see there for the equations), in place on u, v, a.
-    Returns the index of the first step that failed, -1 for none; status[0] is then 1 when the state became
-    non-finite and 2 when the contact iterations did not converge."""
-    V, a0, a1, a2, a3, a4, a5, dt, gamma, correction, G, tolerance, iterations = scalars
-    W, N = x0.size, Lam.size
+def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows, out_u, out_acc, out_P, out_z,
+                   out_delta, status):
+    """The steps of StructuredStepper._hertz_step (see there for the equations), in place on u, v, a:
+    _operator_hertz, _rhs_hertz with the static loads, _eliminate_hertz, the contact solve
+    delta + T P(delta) = c, c = delta_s + z_k - Phi^T L_b - r (runtime.contact.solve_compression), and
+    _finish_hertz. Returns the index of the first step that failed, -1 for none; status[0] is then 1 when
+    the state became non-finite and 2 when the contact iterations did not converge."""
+    G, tolerance, iterations = hertz[0], hertz[1], int(hertz[2])
+    W, N = veh.x0.size, trk.Lam.size
     n = nq + N + W
     k = 2.0 / G**1.5
-    Phi, dPhi, ddPhi, LPhi = np.empty((N, W)), np.empty((N, W)), np.empty((N, W)), np.empty((N, W))
-    work, element, basis, R = np.empty((6, W)), np.full(W, -1), np.zeros((W, 4)), np.zeros((W, W))
-    b, A, rhs, at_wheels_A, mu_A, cu_A = np.empty(N), np.empty(N), np.empty(W), np.empty(W), np.empty(N), np.empty(N)
-    cu_q, f_q, y, q, t_q = np.empty(nq), np.empty(nq), np.empty(nq), np.empty(nq), np.empty(nq)
-    cu_z, f_z, z_k, z, t_w, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.empty(W)
-    zero_w, new = np.zeros(W), np.empty(u.size)
-    inv_lam = 1.0 / Lam
+    f_q, f_z, b_A, y, z_k, L_b = np.empty(nq), np.empty(W), np.empty(N), np.empty(nq), np.empty(W), np.empty(N)
+    q, A, z, P, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(W), np.empty(u.size)
     row = 0
     for i in range(times.size):
-        x = x0 + V * times[i]
-        _shapes(x, kind, params, nodes, values, slopes, False, Phi, dPhi, ddPhi, work, element, basis)
-        if correction:
-            if kind == SINE:
-                _beam_residual(x, params[1], params[2], residual[0], residual[1], difference, R)
-            else:
-                _hermite_residual(residual, element, basis, R)
-        for j in range(N):
-            un, vn, an = u[nq + j], v[nq + j], a[nq + j]
-            mu_A[j] = a0 * un + a2 * vn + a3 * an
-            cu_A[j] = a1 * un + a4 * vn + a5 * an
-        for j in range(nq):
-            cu_q[j] = a1 * u[j] + a4 * v[j] + a5 * a[j]
-        for w in range(W):
-            j = nq + N + w
-            cu_z[w] = a1 * u[j] + a4 * v[j] + a5 * a[j]
-            f_z[w] = m[w] * (a0 * u[j] + a2 * v[j] + a3 * a[j]) + c1[w] * cu_z[w] + Ps[w]
-        # y = S_qq^-1 (M mu_q + C cu_q - Cc cu_z), block by block
-        _block_dot(Mu, u, f_q, dofs, dofs, False)
-        _block_dot(Mv, v, t_q, dofs, dofs, False)
-        f_q += t_q
-        _block_dot(Ma, a, t_q, dofs, dofs, False)
-        f_q += t_q
-        _block_dot(Cc, cu_z, t_q, dofs, wheels, False)
-        f_q -= t_q
-        _block_dot(Sinv, f_q, y, dofs, dofs, False)
-        # z_k = X^-1 (m mu_z + c1 cu_z + P_s - Cc^T cu_q + Gq^T y)
-        _block_dot(Cc, cu_q, t_w, dofs, wheels, True)
-        f_z -= t_w
-        _block_dot(Gq, y, t_w, dofs, wheels, True)
-        f_z += t_w
-        _block_dot(Xinv, f_z, z_k, wheels, wheels, False)
-        _load_modes(Phi, zero_w, mu_A, D, cu_A, inv_lam, b, LPhi, rhs)  # b, Lambda^-1 Phi, Phi^T Lambda^-1 b
-        T = Xinv + np.dot(Phi.T, LPhi)
-        if correction:
-            T += R
+        _operator_hertz(veh.x0 + s.V * times[i], veh, trk, s, wk, False)
+        _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A)
+        f_z += veh.Ps
+        at_wheels = _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b)
         delta = u[n:].copy()
-        if solve_compression(T, delta_s + z_k - rhs - r[i], G, delta, tolerance, iterations) < 0:
+        if solve_compression(wk.system, delta_s + z_k - at_wheels - r[i], G, delta, tolerance, iterations) < 0:
             status[0] = 2
             return i
         for w in range(W):
             P[w] = k * delta[w] ** 1.5 if delta[w] > 0.0 else 0.0
-        _solve_modes(Phi, b, -P, inv_lam, A, at_wheels_A)
-        _block_dot(Xinv, P, t_w, wheels, wheels, False)
-        z[:] = z_k - t_w
-        _block_dot(Z, z, q, dofs, wheels, False)
-        q += y
+        _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z)
         if not np.isfinite(np.sum(q) + np.sum(A) + np.sum(z)):
             status[0] = 1
             return i
         new[:nq], new[nq:nq + N], new[nq + N:n], new[n:] = q, A, z, delta
-        _newmark_update(u, v, a, new, n, a0, a2, a3, dt, gamma)
+        _newmark_update(u, v, a, new, n, s)
         if row < rows.size and rows[row] == i:
             out_u[row] = u
             out_acc[row] = a[:nq]

@@ -1,5 +1,5 @@
 """Sensitivities of a scenario's outputs to its parameters: the derivative of the discrete Newmark
-solution by automatic differentiation (CasADi), exact to rounding.
+solution, exact to rounding, by the tangent or the adjoint of the compiled step (runtime/tangent.py).
 
 Outputs. Each is the rms over the recorded steps inside the window (runtime/window.py), i.e. over
 the time samples t_r = r * every * dt of the Dataset of :func:`runtime.simulate` that count for that
@@ -18,39 +18,20 @@ Parameters p. ``"<vehicle name>.<PARAMETER>"`` (every car of that type), ``"trai
 and ``"track.<key>"``: for the beam every numeric key (length, bending_stiffness,
 mass_per_length, foundation_stiffness, damping_ratio; ``modes`` is a whole number, not
 differentiable); for the FE track the modal damping (``damping_ratio``, or ``rayleigh[0]`` and
-``rayleigh[1]``) by AD, and the material keys in :data:`FE_FINITE_DIFFERENCE` by central finite
-differences of runtime.simulate (a warning says so). The number of steps is held at the nominal
-scenario's (it matters for speed when [solver] duration is not given).
+``rayleigh[1]``) exactly, and the material keys in :data:`FE_FINITE_DIFFERENCE` by central finite
+differences of runtime.simulate (a warning says so). With Hertz contact, ``contact.hertz_constant``
+(or ``contact.wheel_radius`` when G comes from it). The number of steps is held at the nominal
+scenario's (it matters for speed when [solver] duration is not given), and so are the window and the
+grid of the beam's residual table.
 
-One step (runtime/coupling.py) solves S u' = f(u, v, a) at t_{n+1}, S = K + a0 M + a1 C, then
-v', a' by Newmark. Its derivative is that of a linear solve, du' = S^-1 (df - dS u'). CasADi's
-AD gives exactly this from the form
-
-    u0 = hold(S^-1 f),    u' = u0 + S^-1_hold (f - S u0)
-
-where ``hold`` is the identity with zero derivative (casadi.stop_diff) and S^-1_hold the
-structured solve of StructuredStepper with its factors held: per-vehicle blocks S_qq^-1, the
-diagonal Lambda and the W x W capacitance inverse (I + Y Lambda^-1 Phi)^-1. The correction's
-value is rounding; its derivative is the one above. So the derivative of a step never
-differentiates a factorisation and costs O(N W) per direction: the capacitance, whose W^2 N
-product is the step's one large one, is formed by NumPy (BLAS) outside the graph, a step input.
-S u0 and f are applied in the structured form (matrix-vector products with Phi, Phi', Phi'').
-
-The beam's modes are written in CasADi, sin and cos of the (N, W) matrix k_n x_w: two graph nodes,
-where the Chebyshev recurrence sin((n+1) th) = 2 cos(th) sin(n th) - sin((n-1) th) takes 4N (and
-its derivative 4N more per direction; measured 1.5 times slower for a tangent of the reference
-train). So the track keys and the wheel positions x = x0 + V t are differentiated through them.
-Another ModalTrack (the FE track) is sampled at the wheels outside the graph, and a moving wheel
-(speed, an offset) follows it by its first-order jet Phi(x) = Phi(x_n) + Phi'(x_n) (x - x_n), x_n
-the nominal position; the irregularity likewise (z''' included). The full formulation would need
-Phi''' of the FE track there, which it does not give: that case is refused.
-
-Sweeps: one call of a casadi.Function per step, through Function.buffer() (no argument
-conversion). Forward (tangent): one direction per parameter, carried along with the state. Reverse
-(discrete adjoint): the states of a primal sweep are stored, then one adjoint direction per output
-value is swept back. ``mode="auto"`` picks by the cost measured on the reference train
-(:data:`ADJOINT_COST`). The graphs run on CasADi's virtual machine: generated C code (JIT) measured
-no faster, the time being in the matrix kernels, and took minutes to compile.
+The derivative data (:func:`directions`): the vehicle matrices' derivatives from the generated CasADi
+modules (evaluated once per run), the track's by a complex step of its own formulas (the beam's
+frequencies and residual table), the shapes' by their analytic dependence on x, the length and the
+mass (runtime/tangent.py). The start is differentiated as it is solved: the static start by the
+same pseudo-loads and the coupled static matrix, the start at rest likewise. ``forward`` carries one
+tangent per parameter along the primal run; ``reverse`` stores a checkpoint every CHUNK steps, and
+runs the adjoint of each output entry back through each segment recomputed from its checkpoint (memory
+of a segment, not of the run). ``mode="auto"`` takes the one with fewer directions.
 """
 
 from __future__ import annotations
@@ -61,10 +42,10 @@ import re
 import warnings
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
-from modelgen import progress
+from threadpoolctl import threadpool_limits
 
+from modelgen import progress
 from modelgen.errors import Collector, InputError, Problem, SimulationError
 from runtime import scenario as scenario_module
 
@@ -81,18 +62,16 @@ FE_FINITE_DIFFERENCE = {"": ("width",), "rail": ("bending_stiffness", "mass_per_
                         "layers[i]": ("youngs_modulus", "poisson_ratio", "density"),
                         "zones[i]": ("youngs_modulus", "poisson_ratio", "density")}  # FE keys by finite differences
 FD_STEP = 1e-4  # relative step of the central finite differences
-CHUNK = 256  # steps whose inputs (jets, shapes, capacitance inverses) are made at once
-CSE = {"cse": True}  # common subexpressions of the graphs merged: 25-30 % faster evaluation, measured
-# per step, in tangent directions: an adjoint direction costs about 2, the reverse's extra primal sweep about 3
-# (reference train: 70 us a tangent direction, 150 us an adjoint one, a primal step 140 us plus 60 us of inputs)
-ADJOINT_COST = (2.0, 3.0)
+CHUNK = 2000  # steps per call of a sweep kernel, and between the checkpoints of the reverse sweep
+STEP = 1e-30  # relative complex step (exact to rounding for analytic functions)
+EXTRA_PRIMAL = 2  # the reverse sweep's two primal passes, in directions: reverse when it has fewer directions
 
 
 @dataclass(frozen=True)
 class Parameter:
     name: str
     value: float  # nominal
-    kind: str  # "vehicle" | "speed" | "track" (by AD) | "fd" (central finite differences)
+    kind: str  # "vehicle" | "speed" | "track" | "contact" (exact) | "fd" (central finite differences)
 
 
 def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False) -> dict:
@@ -103,17 +82,16 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
     """
     sc = scenario_module.load(scenario)
     params, outputs = resolve(sc, list(wrt), list(of), mode)
-    _refuse_undifferentiated(sc)
-    ad = [p for p in params if p.kind != "fd"]
-    model = Model(sc, ad, outputs, progress=progress)
-    if mode == "auto":  # tangent directions against adjoint ones, weighed by their measured cost
-        mode = "forward" if len(ad) <= ADJOINT_COST[0] * model.ny + ADJOINT_COST[1] else "reverse"
-    value, grad = model.forward() if mode == "forward" or not ad else model.reverse()
-    gradient = dict(zip([p.name for p in ad], grad.T))
+    exact = [p for p in params if p.kind != "fd"]
+    sweeps = Sweeps(sc, exact, outputs, progress)
+    if mode == "auto":
+        mode = "forward" if len(exact) <= len(sweeps.entries) + EXTRA_PRIMAL else "reverse"
+    value, grad = sweeps.forward() if mode == "forward" or not exact else sweeps.reverse()
+    gradient = dict(zip([p.name for p in exact], grad.T))
     for p in params:
         if p.kind == "fd":
             gradient[p.name] = _finite_difference(sc, p, outputs)
-    sizes = {"vehicle": len(sc.modules), "wheel": model.W, "probe": len(sc.probes)}
+    sizes = {"vehicle": len(sc.modules), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
     result = {"value": {}, "gradient": {}, "elasticity": {}}
     start = 0
     for name in outputs:
@@ -127,37 +105,335 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
     return result
 
 
-def _refuse_undifferentiated(sc) -> None:
-    """The CasADi step of this module models the start at rest, the retained modes only and the
-    compatibility contact."""
+def _listed(values) -> list:
+    """Floats, None where undefined (an output that is zero throughout)."""
+    return [float(v) if math.isfinite(v) else None for v in values]
+
+
+def _rms(square, cross, R):
+    """J = sqrt(sum y^2 / R) and dJ/dp = sum y dy/dp / (J R); NaN where J = 0 or nothing counts (R = 0)."""
+    J = np.sqrt(np.divide(square, R, out=np.full_like(square, np.nan), where=R > 0))
+    scale = np.divide(1.0, J * R, out=np.full_like(J, np.nan), where=J > 0)
+    return J, cross * scale[:, None]
+
+
+class Sweeps:
+    """The primal, tangent and adjoint runs of one scenario for the exact parameters ``params``."""
+
+    def __init__(self, sc, params: list[Parameter], outputs: list[str], show: bool = False):
+        from runtime import compiled
+        from runtime.coupling import StructuredStepper
+        from runtime.simulation import build
+
+        _refuse_undifferentiated(sc)
+        self.sc, self.params, self.show = sc, params, show
+        self.coupling, self.newmark = build(sc)
+        c = self.coupling
+        self.stepper = StructuredStepper(c, self.newmark)
+        self.vehicle, self.track, self.step = compiled.run_constants(c, self.newmark, self.stepper)
+        self.directions = directions(sc, c, params)
+        _refuse_undifferentiated(sc, self.directions)
+        self.probes = _probes(sc, c, self.directions, self.track)
+        self.carbody = np.asarray(c.train.carbody_dof, dtype=np.int64)
+        self.entries = _entries(sc, outputs)
+        self.window = _window(sc, sc.steps // sc.every + 1)
+
+    # -- the pieces ---------------------------------------------------------------------------------
+
+    def _work(self):
+        from runtime.compiled import work
+
+        return work(self.coupling.N, self.coupling.W)
+
+    def _inputs(self, steps: np.ndarray):
+        """The irregularity at the wheels (r, r', r'', r''') and the state-free loads of the steps ``steps``."""
+        c, sc = self.coupling, self.sc
+        tr, V = c.train, c.train.speed
+        x = tr.x0[None, :] + V * (steps * sc.dt)[:, None]
+        r, dr, ddr = (np.ascontiguousarray(p.reshape(x.shape)) for p in sc.irregularity.profile(x.ravel()))
+        r3 = np.ascontiguousarray(_third_derivative(sc.irregularity, x)) if self.directions.moving else np.zeros_like(x)
+        load_q = np.ascontiguousarray(r @ tr.Kc.T + V * (dr @ tr.Cc.T))
+        load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
+                                      - V**2 * tr.wheel_mass * ddr)
+        return r, dr, ddr, r3, load_q, load_w
+
+    def _at_start(self, u, v, a, du, dv, da):
+        """(pseudo-loads (P, .), signals y, their derivatives dY (P, ny)) at t = 0."""
+        from runtime import tangent
+
+        r, dr, ddr, r3, _, _ = self._inputs(np.zeros(1))
+        c = self.coupling
+        P = len(self.params)
+        loads = np.zeros((P, c.nq + 2 * c.W + c.N))
+        y, dY = np.zeros(len(self.window[0])), np.zeros((P, len(self.window[0])))
+        tangent.at_time(0.0, r[0], dr[0], ddr[0], r3[0], u, v, a, du, dv, da, c.nq, self.vehicle, self.track, self.step,
+                        self._work(), self.directions, self.probes, self.carbody, loads, y, dY)
+        return loads, y, dY
+
+    def initial(self):
+        """The start and its tangents: (u, v, a), (du, dv, da) (P, size) each, y and dY at t = 0.
+
+        Static start: K(0) u = F(0), so K(0) du = -dR/dp (u, 0, 0), the pseudo-load at the start as a dense
+        vector [L_q; L_A + Phi L_w; L_d + R L_w]. At rest: [M_qA, K_d] [a_qA; d] = F(0), likewise."""
+        c, sc = self.coupling, self.sc
+        u, v, a = c.initial_state(sc.initial)
+        P = len(self.params)
+        zero = np.zeros((P, c.size))
+        loads, _, _ = self._at_start(u, v, a, zero, zero, zero)
+        nq, N, W = c.nq, c.N, c.W
+        k = c.kinematics(0.0)
+        L_q, L_w, L_A, L_d = np.split(loads, [nq, nq + W, nq + W + N], axis=1)
+        dense = np.concatenate([L_q, L_A + L_w @ k.Phi.T, L_d + L_w @ k.R.T], axis=1)
+        M, _, K, _ = c.dense(k)
+        du, dv, da = zero.copy(), zero.copy(), zero.copy()
+        if P:
+            if sc.initial == "static":
+                du = np.linalg.solve(K, dense.T).T
+            else:
+                qA, d = slice(0, nq + N), slice(nq + N, c.size)
+                x = np.linalg.solve(np.hstack([M[:, qA], K[:, d]]), dense.T).T
+                da[:, qA], du[:, d] = x[:, qA], x[:, d]
+        _, y, dY = self._at_start(u, v, a, du, dv, da)
+        return (u, v, a), (np.ascontiguousarray(du), np.ascontiguousarray(dv), np.ascontiguousarray(da)), y, dY
+
+    def _chunks(self, what: str, reverse: bool = False):
+        """(i0, n): steps i0+1 .. i0+n, CHUNK at a time, with a progress bar."""
+        steps = self.sc.steps
+        bounds = [(i0, min(CHUNK, steps - i0)) for i0 in range(0, steps, CHUNK)]
+        with progress.enabled(self.show), progress.bar(steps, "step", what) as bar:
+            for i0, n in bounds[::-1] if reverse else bounds:
+                yield i0, n
+                bar.update(n)
+
+    def _check(self, failed: int, i0: int):
+        if failed >= 0:
+            i = i0 + failed + 1
+            raise SimulationError(f"{self.sc.source}: the state became non-finite at step {i} "
+                                  f"(t = {i * self.sc.dt:.6g} s); check the parameters, or reduce dt")
+
+    # -- the sweeps ---------------------------------------------------------------------------------
+
+    def forward(self):
+        """(J, dJ/dp (entries, P)) by the tangent sweep: every direction carried along the primal run."""
+        from runtime import tangent
+
+        sc, c = self.sc, self.coupling
+        (u, v, a), (du, dv, da), y0, dY0 = self.initial()
+        square, cross = self.window[0] * y0**2, (self.window[0] * y0)[:, None] * dY0.T
+        wk = self._work()
+        with threadpool_limits(limits=1):
+            for i0, n in self._chunks("tangent"):
+                steps = i0 + 1 + np.arange(n)
+                rows = np.nonzero(steps % sc.every == 0)[0]
+                window = np.ascontiguousarray(self.window[steps[rows] // sc.every])
+                failed = tangent.forward(steps * sc.dt, *self._inputs(steps), u, v, a, du, dv, da, c.nq, self.vehicle,
+                                         self.track, self.step, wk, self.directions, self.probes, self.carbody, rows,
+                                         window, square, cross)
+                self._check(failed, i0)
+        J, grad = _rms(square, cross, self.window.sum(axis=0))
+        return J[self.entries], grad[self.entries]
+
+    def reverse(self):
+        """(J, dJ/dp (entries, P)) by the adjoint sweep: a primal pass keeps a checkpoint every CHUNK steps
+        and the signals; then backward, each segment is recomputed from its checkpoint and the adjoint of
+        every output entry runs back through it."""
+        from runtime import tangent
+
+        sc, c = self.sc, self.coupling
+        (u, v, a), tangents, y0, dY0 = self.initial()
+        records = sc.steps // sc.every + 1
+        ys = np.zeros((records, len(y0)))
+        ys[0] = y0
+        checkpoints = {0: np.stack([u, v, a])}
+        wk = self._work()
+        with threadpool_limits(limits=1):
+            state = checkpoints[0].copy()
+            for i0, n in self._chunks("primal"):
+                steps = i0 + 1 + np.arange(n)
+                rows = np.nonzero(steps % sc.every == 0)[0]
+                signals = np.zeros((rows.size, len(y0)))
+                failed = tangent.primal(steps * sc.dt, *self._inputs(steps), state, c.nq, self.vehicle, self.track,
+                                        self.step, wk, self.probes, self.carbody, rows, signals,
+                                        np.zeros((0, 3, c.size)))
+                self._check(failed, i0)
+                ys[steps[rows] // sc.every] = signals
+                checkpoints[i0 + n] = state.copy()
+            R = self.window.sum(axis=0)
+            J = np.sqrt(np.divide((self.window * ys**2).sum(axis=0), R, out=np.full(R.shape, np.nan), where=R > 0))
+            scale = np.divide(1.0, J * R, out=np.zeros_like(J), where=J > 0)
+            seeds = np.ascontiguousarray((self.window * ys * scale)[:, self.entries])  # (records, K)
+            K = len(self.entries)
+            lam, grad = np.zeros((K, 3, c.size)), np.zeros((K, len(self.params)))
+            for i0, n in self._chunks("adjoint", reverse=True):
+                steps = i0 + np.arange(n + 1)  # states i0 .. i0 + n
+                states = np.zeros((n + 1, 3, c.size))
+                states[0] = checkpoints[i0]
+                state = states[0].copy()
+                tangent.primal(steps[1:] * sc.dt, *self._inputs(steps[1:]), state, c.nq, self.vehicle, self.track,
+                               self.step, wk, self.probes, self.carbody, np.zeros(0, dtype=np.int64),
+                               np.zeros((0, len(y0))), states[1:])
+                recorded = np.where(steps % sc.every == 0, steps // sc.every, -1).astype(np.int64)
+                r, dr, ddr, r3, _, _ = self._inputs(steps)
+                tangent.adjoint(steps * sc.dt, r, dr, ddr, r3, states, c.nq, self.vehicle, self.track, self.step, wk,
+                                self.directions, self.probes, self.carbody, recorded, self.entries, seeds, lam, grad)
+        grad += seeds[0][:, None] * dY0[:, self.entries].T
+        grad += np.einsum("kis,jis->kj", lam, np.stack(tangents, axis=1))
+        return J[self.entries], grad
+
+
+def _refuse_undifferentiated(sc, dirs=None) -> None:
+    """What the sweeps do not differentiate, refused with the key and the fix."""
+    from runtime.tracks.beam import BeamTrack
+
     c = Collector(sc.source)
-    if sc.initial != "rest":
-        c.add("solver.initial", "the sensitivities do not yet differentiate the static start",
-              'write [solver] initial = "rest" for a gradient')
-    if sc.correction:
-        c.add("track.static_correction", "the sensitivities do not yet differentiate the static correction",
-              "write [track] static_correction = false for a gradient")
+    if dirs is not None and dirs.moving and sc.formulation == "full" and not isinstance(sc.track, BeamTrack):
+        c.add("--wrt", "a parameter that moves the wheels (the speed, an offset) on the FE track with the full "
+              "formulation: the rail's curvature Phi'' is discontinuous at the FE nodes, so the results jump where a "
+              "wheel's passage over a node moves across a time step, and have no derivative there",
+              'use formulation = "paper" for these parameters, or leave out the speed and the offsets')
     if sc.contact is not None:
         c.add("contact.model", "the sensitivities do not yet differentiate the Hertz contact",
               'write [contact] model = "compatibility" for a gradient')
     c.raise_if_any()
 
 
-def _window(sc, outputs: list[str], records: int) -> np.ndarray:
-    """(records, ny) of 0 and 1: which recorded samples count for each output entry (runtime/window.py)."""
+def _entries(sc, outputs: list[str]) -> np.ndarray:
+    """The signal entries of the outputs, in the order [vehicles | wheels | probes] of the sweeps."""
+    nv, W = len(sc.modules), len(sc.train.wheels)
+    first = {"vehicle": 0, "wheel": nv, "probe": nv + W}
+    size = {"vehicle": nv, "wheel": W, "probe": len(sc.probes)}
+    return np.concatenate([first[OUTPUTS[o]] + np.arange(size[OUTPUTS[o]]) for o in outputs]).astype(np.int64)
+
+
+def _window(sc, records: int) -> np.ndarray:
+    """(records, entries) of 0 and 1: which recorded samples count for each signal entry, in the order
+    [vehicles | wheels | probes] (runtime/window.py)."""
     from runtime.window import masks
 
     train = sc.train
     time = np.arange(records) * sc.every * sc.dt
     owner = np.array([int(w.split(":", 1)[0]) for w in train.wheels])
     m = masks(sc.window, train.x0, train.speed, time, owner, len(sc.modules))
-    by = {"vehicle": m.vehicle, "wheel": m.wheel, "probe": np.repeat(m.probe[:, None], len(sc.probes), axis=1)}
-    return np.concatenate([by[OUTPUTS[o]] for o in outputs], axis=1).astype(float)
+    return np.concatenate([m.vehicle, m.wheel, np.repeat(m.probe[:, None], len(sc.probes), axis=1)], axis=1).astype(float)
 
 
-def _listed(values) -> list:
-    """Floats, None where undefined (an output that is zero throughout)."""
-    return [float(v) if math.isfinite(v) else None for v in values]
+# --- the derivative data -----------------------------------------------------------------------------
+
+def directions(sc, coupling, params: list[Parameter]):
+    """runtime.tangent.Directions of the parameters (see there): the vehicle matrices' derivatives from the
+    generated CasADi modules, the track's by a complex step of its formulas, the shapes' analytically."""
+    from runtime.compiled import _offsets
+    from runtime.tangent import Directions
+    from runtime.tracks.beam import BeamTrack
+
+    tr, track = coupling.train, sc.track
+    nq, W, N, P = coupling.nq, coupling.W, coupling.N, len(params)
+    beam = isinstance(track, BeamTrack)
+    table = track.residual_table[1].size if beam and sc.correction else 2
+    z = lambda *shape: np.zeros((P, *shape))  # noqa: E731
+    d = dict(dM=z(nq, nq), dC=z(nq, nq), dK=z(nq, nq), dKc=z(nq, W), dCc=z(nq, W), dm=z(W), dk1=z(W), dc1=z(W),
+             dPs=z(W), dx0=z(W), dV=np.zeros(P), shape=z(3), dw2=z(N), dD=z(N), dT=z(2, table), rho=np.zeros(P),
+             dG=np.zeros(P), vehicle=np.zeros(P, dtype=np.bool_), table=np.zeros(P, dtype=np.bool_))
+    dofs, wheels = _offsets(tr.dofs), _offsets(tr.wheels)
+    jacobians = {}
+    for j, p in enumerate(params):
+        head, _, rest = p.name.partition(".")
+        if p.kind == "speed":
+            d["dV"][j] = 1 / 3.6
+        elif p.kind == "vehicle":
+            d["vehicle"][j] = True
+            for k, name in enumerate(tr.names):
+                if name != head:
+                    continue
+                if name not in jacobians:
+                    jacobians[name] = _vehicle_jacobians(sc, k)
+                J = {key: value[..., sc.modules[k].PARAMETERS.index(rest)] for key, value in jacobians[name].items()}
+                q, w = slice(dofs[k], dofs[k + 1]), slice(wheels[k], wheels[k + 1])
+                for key in ("dM", "dC", "dK"):
+                    d[key][j, q, q] = J[key]
+                for key in ("dKc", "dCc"):
+                    d[key][j, q, w] = J[key]
+                for key in ("dm", "dk1", "dc1", "dPs", "dx0"):
+                    d[key][j, w] = J[key]
+        elif p.kind == "track":
+            _track_direction(sc, coupling, rest, p.value, d, j)
+    moving = bool(np.any(d["dx0"]) or np.any(d["dV"]))
+    f = lambda x: np.ascontiguousarray(x)  # noqa: E731
+    return Directions(**{k: f(v) for k, v in d.items()}, moving=moving, shapes=moving or bool(np.any(d["shape"])),
+                      slopes=moving or bool(np.any(d["rho"])))
+
+
+def _vehicle_jacobians(sc, k: int) -> dict[str, np.ndarray]:
+    """The derivatives of car k's matrices and wheel vectors in its parameters, (rows, cols, parameters)
+    or (W, parameters), from its generated CasADi module at its parameter values."""
+    import casadi as ca
+
+    from runtime.vehicles import load
+
+    mod = load(sc.vehicles[k], sc.base_dir, backend="casadi")
+    p = ca.SX.sym("p", len(mod.PARAMETERS))
+    names = {"dM": mod.mass_matrix, "dC": mod.damping_matrix, "dK": mod.stiffness_matrix,
+             "dKc": mod.wheel_stiffness_coupling, "dCc": mod.wheel_damping_coupling, "dx0": mod.wheel_offsets,
+             "dm": mod.wheel_masses, "dk1": mod.wheel_primary_stiffness, "dc1": mod.wheel_primary_damping,
+             "dPs": mod.static_wheel_loads}
+    exprs = {key: fn(p) for key, fn in names.items()}
+    values = ca.Function("jacobians", [p], [ca.jacobian(ca.vec(e), p) for e in exprs.values()])(sc.parameters[k])
+    out = {}
+    for (key, e), J in zip(exprs.items(), values if isinstance(values, (list, tuple)) else [values]):
+        J = np.asarray(ca.DM(J).full())
+        rows, cols = e.shape
+        out[key] = J.reshape(cols, rows, -1).transpose(1, 0, 2) if cols > 1 else J  # vec is column-major
+    return out
+
+
+def _track_direction(sc, coupling, key: str, value: float, d: dict, j: int) -> None:
+    """A track key's derivatives: d(omega^2), dD (D = 2 xi omega), the shape coefficients and the residual
+    table's tangent. Beam by a complex step of BeamTrack's own formulas; FE: the modal damping only."""
+    import dataclasses
+
+    from runtime.tracks.beam import BeamTrack, residual_table
+
+    track = sc.track
+    if not isinstance(track, BeamTrack):  # D = 2 (xi + xi_pads) omega, xi = damping_ratio or alpha/(2 omega) + beta omega/2
+        omega = track.omega
+        d["dD"][j] = {"damping_ratio": 2 * omega, "rayleigh[0]": np.ones_like(omega), "rayleigh[1]": omega**2}[key]
+        return
+    field = {"damping_ratio": "damping_ratio_all"}.get(key, key)
+    h = STEP * abs(value)
+    moved = dataclasses.replace(track, **{field: value + 1j * h})
+    d["dw2"][j] = (moved.omega**2).imag / h
+    d["dD"][j] = (2 * moved.damping_ratio * moved.omega).imag / h
+    L, m = track.length, track.mass_per_length
+    d["shape"][j] = {"length": (-0.5 / L, -1 / L, -1 / L), "mass_per_length": (-0.5 / m, 0.0, 0.0)}.get(key, (0.0, 0.0, 0.0))
+    if sc.correction and key in ("length", "bending_stiffness", "foundation_stiffness"):
+        args = {"L": L, "EI": track.bending_stiffness, "k": track.foundation_stiffness}
+        name = {"length": "L", "bending_stiffness": "EI", "foundation_stiffness": "k"}[key]
+        args[name] = args[name] + 1j * h
+        _, values, slopes = residual_table(args["L"], args["EI"], args["k"], track.modes)
+        d["dT"][j, 0] = values.imag / h
+        d["dT"][j, 1] = slopes.imag / h
+        d["table"][j] = True
+        if key == "length":  # the nodes scale with L: the tangent along them, and -(s/L) T'(s) in the kernel
+            d["dT"][j, 1] += track.residual_table[2] / L
+            d["rho"][j] = -1 / L
+
+
+def _probes(sc, coupling, dirs, track):
+    """runtime.tangent.Probes: the probe positions, Phi there and its derivatives, their Hermite elements
+    (``track`` the kernel's runtime.compiled.Track)."""
+    from runtime import compiled
+    from runtime.tangent import Probes
+
+    x = np.asarray(sc.probes, dtype=float)
+    n = x.size
+    wk = compiled.work(coupling.N, max(n, 1))
+    if n:
+        compiled._shapes(x, track, True, False, wk)
+    Phi, dPhi = wk.Phi[:, :n].copy(), wk.dPhi[:, :n].copy()
+    alpha, gamma = dirs.shape[:, 0], dirs.shape[:, 2]
+    derivative = alpha[:, None, None] * Phi[None] + gamma[:, None, None] * (x[None, None, :] * dPhi[None])
+    return Probes(np.ascontiguousarray(x), np.ascontiguousarray(Phi), np.ascontiguousarray(derivative),
+                  np.ascontiguousarray(wk.element[:n]), np.ascontiguousarray(wk.basis[:n]))
 
 
 def _finite_difference(sc, p: Parameter, outputs: list[str]) -> np.ndarray:
@@ -178,7 +454,7 @@ def _finite_difference(sc, p: Parameter, outputs: list[str]) -> np.ndarray:
         node[last] = x
         ds = simulate(scenario_module.from_dict(data, sc.source, sc.base_dir))
         y = np.concatenate([ds[SIGNALS[name]].values for name in outputs], axis=1)
-        w = _window(sc, outputs, len(y))
+        w = _window(sc, len(y))[:, _entries(sc, outputs)]
         J.append(np.sqrt(np.divide((w * y**2).sum(axis=0), w.sum(axis=0), out=np.full(y.shape[1], np.nan),
                                    where=w.sum(axis=0) > 0)))
     return (J[0] - J[1]) / (2 * h)
@@ -260,448 +536,6 @@ def _fe_parameters(track: dict) -> tuple[dict[str, float], dict[str, float]]:
     return {k: float(v) for k, v in ad.items()}, {k: float(v) for k, v in fd.items()}
 
 
-# --- the CasADi model of one step -----------------------------------------------------------------
-
-def _hold(x):
-    """x with zero derivative (the identity wrapped in casadi.stop_diff; x is not recomputed)."""
-    if not isinstance(x, ca.MX):
-        return x
-    z = ca.MX.sym("z", x.sparsity())
-    return ca.Function("hold", [z], [ca.stop_diff(z, 1)])(x)
-
-
-class _Beam:
-    """runtime/tracks/beam.py in CasADi: omega_n^2 = (EI k_n^4 + k) / m, Phi_n = sqrt(2/(m L)) sin(k_n x)."""
-
-    def __init__(self, track, value):
-        L, EI, m, k, xi = (value(f"track.{key}", nominal) for key, nominal in zip(BEAM_KEYS, (
-            track.length, track.bending_stiffness, track.mass_per_length, track.foundation_stiffness,
-            track.damping_ratio_all)))
-        self.N, self.L = track.modes, L
-        self.kn = ca.DM(np.arange(1, self.N + 1) * math.pi) / L
-        self.omega = ca.sqrt((EI * self.kn**4 + k) / m)
-        self.xi = xi * ca.DM.ones(self.N)
-        self.amp = ca.sqrt(2.0 / (m * L))
-
-    def shapes(self, x):
-        """Phi, Phi', Phi'' (N, W) at the column x."""
-        K = ca.mtimes(self.kn, x.T)
-        amp = self.amp * ((x >= 0) * (x <= self.L)).T  # (1, W), zero outside the section
-        S = _scale(ca.sin(K), cols=amp)
-        return S, _scale(ca.cos(K), self.kn, amp), _scale(S, -self.kn**2)
-
-
-class _FE:
-    """The FE track (runtime/tracks/fe/): frequencies and shapes fixed (shapes sampled outside the graph),
-    xi_n = damping_ratio or alpha / (2 omega_n) + beta omega_n / 2, plus the pads' share."""
-
-    def __init__(self, track, value, table):
-        self.N, self.omega = len(track.omega), ca.DM(track.omega)
-        pads = track.pad_damping_ratio
-        if "damping_ratio" in table:
-            self.xi = value("track.damping_ratio", track.damping) + ca.DM(pads)
-        else:
-            alpha = value("track.rayleigh[0]", track.rayleigh[0])
-            beta = value("track.rayleigh[1]", track.rayleigh[1])
-            self.xi = alpha / (2 * self.omega) + beta * self.omega / 2 + ca.DM(pads)
-
-
-class Model:
-    """The CasADi functions of one step of a scenario, and the forward and reverse sweeps over its steps.
-
-    State X = [u; v; a], u = [q; A] (runtime/coupling.py). Step inputs: X at t_n, the parameters p
-    (``params`` only; every other value is a number in the graph) and d = [t; jet; shapes; capinv]
-    (``layout``): the time t_{n+1}, the irregularity's jet [x_n; r; r'; r''; r'''] at the nominal
-    wheel positions x_n, the FE track's [Phi; Phi'; Phi''] there (empty for the beam) and the
-    inverse W x W capacitance (column-major), made by :meth:`_inputs`. Outputs: X at t_{n+1} and y,
-    the signals of the requested outputs, in order.
-    """
-
-    def __init__(self, sc, params: list[Parameter], outputs: list[str], progress: bool = False):
-        from runtime.simulation import build
-        from runtime.vehicles import load
-
-        self.sc, self.params, self.outputs, self.progress = sc, params, outputs, progress
-        self.coupling, self.newmark = build(sc)
-        train = self.coupling.train
-        self.p0 = np.array([p.value for p in params], dtype=float)
-        self.p = ca.MX.sym("p", len(params))
-        symbol = {p.name: self.p[j] for j, p in enumerate(params)}
-
-        def value(name, nominal):
-            return symbol.get(name, float(nominal))
-
-        # the train (as runtime.train.assemble), each vehicle type once
-        a0, a1 = self.newmark.coefficients[:2]
-        per_type = {}
-        for k, name in enumerate(train.names):
-            if name not in per_type:
-                mod = load(sc.vehicles[k], sc.base_dir, backend="casadi")
-                pk = ca.vertcat(*[value(f"{name}.{n}", sc.parameters[k][i]) for i, n in enumerate(mod.PARAMETERS)])
-                b = [f(pk) for f in (mod.mass_matrix, mod.damping_matrix, mod.stiffness_matrix,
-                                     mod.wheel_stiffness_coupling, mod.wheel_damping_coupling, mod.wheel_offsets,
-                                     mod.wheel_masses, mod.wheel_primary_stiffness, mod.wheel_primary_damping,
-                                     mod.static_wheel_loads)]
-                per_type[name] = (mod, b, _inverse(b[2] + a0 * b[0] + a1 * b[1]))
-        cars = [per_type[name] for name in train.names]
-        M, C, K, Kc, Cc = (ca.diagcat(*[b[i] for _, b, _ in cars]) for i in range(5))
-        front, reference = sc.start, []
-        for mod, _, _ in cars:
-            reference += [front - mod.FRONT] * len(mod.WHEELS)
-            front -= mod.LENGTH
-        x0 = ca.DM(reference) + ca.vertcat(*[b[5] for _, b, _ in cars])
-        m, k1, c1, Ps = (ca.vertcat(*[b[i] for _, b, _ in cars]) for i in (6, 7, 8, 9))
-        Sinv = ca.diagcat(*[inv for _, _, inv in cars])
-        V = value("train.speed_kmh", sc.data["train"]["speed_kmh"]) / 3.6
-        self.track = _Beam(sc.track, value) if sc.data["track"]["model"] == "beam" else \
-            _FE(sc.track, value, sc.data["track"])
-        self.nq, self.N, self.W = self.coupling.nq, self.track.N, self.coupling.W
-        self.e = {"paper": 0.0, "full": 1.0}[sc.formulation]
-        self.sys = dict(M=M, C=C, K=K, Kc=Kc, Cc=Cc, x0=x0, m=m, k1=k1, c1=c1, Ps=Ps, V=V, Sinv=Sinv)
-        self.moving = any(isinstance(z, ca.MX) and ca.depends_on(z, self.p) for z in (x0, V))
-        if self.moving and self.e and isinstance(self.track, _FE):
-            raise InputError("vtsgen sensitivity", [Problem(
-                "--wrt", "a parameter that moves the wheels (the speed, an offset) on the FE track needs Phi''' there "
-                "with the full formulation, which the FE track does not give",
-                'use formulation = "paper", or leave out the speed and the offsets')])
-        self.x_nominal = train.x0
-        self._build()
-
-    # -- the graph --------------------------------------------------------------------------------
-
-    def _kinematics(self, t, jet, shapes):
-        """x, Phi, Phi', Phi'' (N, W) and r, r', r'' (W) at time t."""
-        s, W, N = self.sys, self.W, self.N
-        x = s["x0"] + s["V"] * t
-        j = ca.reshape(jet, W, 5)
-        r, dr, ddr = j[:, 1], j[:, 2], j[:, 3]
-        if self.moving:
-            dx = x - j[:, 0]
-            r, dr, ddr = r + dr * dx, dr + ddr * dx, ddr + j[:, 4] * dx
-        if isinstance(self.track, _Beam):
-            Phi, dPhi, ddPhi = self.track.shapes(x)
-        else:
-            Phi, dPhi, ddPhi = (ca.reshape(shapes[i * N * W:(i + 1) * N * W], N, W) for i in range(3))
-            if self.moving:
-                Phi, dPhi = Phi + _scale(dPhi, cols=dx.T), dPhi + _scale(ddPhi, cols=dx.T)
-        return dict(x=x, Phi=Phi, dPhi=dPhi, ddPhi=ddPhi, r=r, dr=dr, ddr=ddr)
-
-    def _factors(self, kin, hold=lambda x: x):
-        """The structured solve's factors (StructuredStepper), each passed through ``hold``."""
-        s, e = self.sys, self.e
-        a0, a1 = self.newmark.coefficients[:2]
-        Sinv = s["Sinv"]
-        Gq = s["Kc"] + a1 * s["Cc"]
-        Z, Zc = ca.mtimes(Sinv, Gq), ca.mtimes(Sinv, s["Cc"])
-        sH = ca.diag(s["k1"] + a0 * s["m"] + a1 * s["c1"]) - ca.mtimes(Gq.T, Z)
-        D = 2 * self.track.xi * self.track.omega
-        f = dict(Sinv=Sinv, Gq=Gq, Z=Z, sH=sH, Lam=self.track.omega**2 + a0 + a1 * D, Phi=kin["Phi"])
-        if e:
-            V = s["V"]
-            f.update(VZc=V * Zc, Yd=ca.diag(V * s["c1"] + 2 * V * a1 * s["m"]) - V * ca.mtimes(Gq.T, Zc),
-                     V2m=V**2 * s["m"], dPhi=kin["dPhi"], ddPhi=kin["ddPhi"])
-        return {k: hold(v) for k, v in f.items()}
-
-    def _solve(self, f_q, f_A, F, capinv):
-        """S^-1 [f_q; f_A] by the Schur complement and Woodbury (StructuredStepper), with factors F."""
-        y = ca.mtimes(F["Sinv"], f_q)
-        Lb = (f_A + ca.mtimes(F["Phi"], ca.mtimes(F["Gq"].T, y))) / F["Lam"]
-        Yv = ca.mtimes(F["sH"], _tmv(F["Phi"], Lb))
-        if self.e:
-            Yv += ca.mtimes(F["Yd"], _tmv(F["dPhi"], Lb)) + F["V2m"] * _tmv(F["ddPhi"], Lb)
-        A = Lb - ca.mtimes(F["Phi"], ca.mtimes(capinv, Yv)) / F["Lam"]
-        q = y + ca.mtimes(F["Z"], _tmv(F["Phi"], A))
-        if self.e:
-            q += ca.mtimes(F["VZc"], _tmv(F["dPhi"], A))
-        return ca.vertcat(q, A)
-
-    def _apply(self, u, kin):
-        """S u (differentiable): S_qq q + S_qA A and S_Aq q + S_AA A in the structured form."""
-        s, e, nq = self.sys, self.e, self.nq
-        a0, a1 = self.newmark.coefficients[:2]
-        q, A = u[:nq], u[nq:]
-        Phi, V = kin["Phi"], s["V"]
-        Gq = s["Kc"] + a1 * s["Cc"]
-        PA = _tmv(Phi, A)
-        wheel = (s["k1"] + a0 * s["m"] + a1 * s["c1"]) * PA - ca.mtimes(Gq.T, q)
-        r_q = ca.mtimes(s["K"] + a0 * s["M"] + a1 * s["C"], q) - ca.mtimes(Gq, PA)
-        if e:
-            dPA, ddPA = _tmv(kin["dPhi"], A), _tmv(kin["ddPhi"], A)
-            wheel += (V * s["c1"] + 2 * a1 * V * s["m"]) * dPA + V**2 * s["m"] * ddPA
-            r_q -= V * ca.mtimes(s["Cc"], dPA)
-        D = 2 * self.track.xi * self.track.omega
-        return ca.vertcat(r_q, (self.track.omega**2 + a0 + a1 * D) * A + ca.mtimes(Phi, wheel))
-
-    def _rhs(self, X, kin):
-        """f = F + M mu + C cu, the Newmark right-hand side (runtime/newmark.py), structured."""
-        s, e, nq, n = self.sys, self.e, self.nq, self.nq + self.N
-        u, v, a = X[:n], X[n:2 * n], X[2 * n:]
-        mu, cu = self.newmark.predictors(u, v, a)
-        Phi, V, m, c1 = kin["Phi"], s["V"], s["m"], s["c1"]
-        Phi_cu = _tmv(Phi, cu[nq:])
-        f_q = (ca.mtimes(s["Kc"], kin["r"]) + V * ca.mtimes(s["Cc"], kin["dr"]) + ca.mtimes(s["M"], mu[:nq])
-               + ca.mtimes(s["C"], cu[:nq]) - ca.mtimes(s["Cc"], Phi_cu))
-        wheel = (s["Ps"] - s["k1"] * kin["r"] - V * c1 * kin["dr"] - V**2 * m * kin["ddr"]
-                 + m * _tmv(Phi, mu[nq:]) + c1 * Phi_cu - ca.mtimes(s["Cc"].T, cu[:nq]))
-        if e:
-            wheel += 2 * V * m * _tmv(kin["dPhi"], cu[nq:])
-        D = 2 * self.track.xi * self.track.omega
-        return f_q, mu[nq:] + D * cu[nq:] + ca.mtimes(Phi, wheel)
-
-    def _signals(self, u, v, a, kin):
-        """y: the requested signals at one time (runtime/simulation.py), in the order of the outputs."""
-        s, e, nq = self.sys, self.e, self.nq
-        Phi, dPhi, ddPhi, V = kin["Phi"], kin["dPhi"], kin["ddPhi"], s["V"]
-        A, Ad, Add = u[nq:], v[nq:], a[nq:]
-        parts = []
-        for name in self.outputs:
-            if name == "carbody_acceleration_rms":
-                parts.append(a[self.coupling.train.carbody_dof.tolist()])
-            elif name == "wheel_unloading_rate_rms":
-                z = _tmv(Phi, A) + kin["r"]
-                zd = _tmv(Phi, Ad) + V * kin["dr"]
-                zdd = _tmv(Phi, Add) + V**2 * kin["ddr"]
-                if e:
-                    zd += V * _tmv(dPhi, A)
-                    zdd += 2 * V * _tmv(dPhi, Ad) + V**2 * _tmv(ddPhi, A)
-                P = (s["Ps"] + ca.mtimes(s["Kc"].T, u[:nq]) + ca.mtimes(s["Cc"].T, v[:nq]) - s["k1"] * z
-                     - s["c1"] * zd - s["m"] * zdd)
-                parts.append((s["Ps"] - P) / s["Ps"])
-            else:
-                parts.append(_tmv(self.probe_shapes, A))
-        return ca.densify(ca.vertcat(*parts))
-
-    def _build(self):
-        nq, N, W, n = self.nq, self.N, self.W, self.nq + self.N
-        sizes = {"t": 1, "jet": 5 * W, "shapes": 0 if isinstance(self.track, _Beam) else 3 * N * W, "capinv": W * W}
-        ends = np.cumsum([0, *sizes.values()])
-        self.layout = {k: slice(int(a), int(b)) for k, a, b in zip(sizes, ends[:-1], ends[1:])}
-        X, d = ca.MX.sym("x", 3 * n), ca.MX.sym("d", int(ends[-1]))
-        t, jet, shapes, capinv = (d[r.start:r.stop] if r.stop > r.start else ca.MX(0, 1) for r in self.layout.values())
-        capinv = ca.reshape(capinv, W, W)
-        probes = np.array(self.sc.probes, dtype=float)
-        self.probe_shapes = self.track.shapes(ca.DM(probes))[0] if isinstance(self.track, _Beam) else \
-            ca.DM(self.sc.track.shapes(probes)[0] if len(probes) else np.zeros((N, 0)))
-
-        kin = self._kinematics(t, jet, shapes)
-        held = self._factors(kin, _hold)
-        f_q, f_A = self._rhs(X, kin)
-        u0 = _hold(self._solve(f_q, f_A, held, capinv))
-        res = ca.vertcat(f_q, f_A) - self._apply(u0, kin)
-        u = u0 + self._solve(res[:nq], res[nq:], held, capinv)
-        v_new, a_new = self.newmark.update(X[:n], X[n:2 * n], X[2 * n:], u)
-        X_new = ca.densify(ca.vertcat(u, v_new, a_new))
-        y = self._signals(u, v_new, a_new, kin)
-        self.ny = y.numel()
-        self.step = ca.Function("step", [X, self.p, d], [X_new, y], ["x", "p", "d"], ["x_next", "y"], CSE)
-        np_ = len(self.params)
-        arg, out = ca.vertcat(X, self.p), ca.vertcat(X_new, y)
-        dX = ca.MX.sym("dx", 3 * n, np_)
-        tangent = ca.densify(ca.jtimes(out, arg, ca.vertcat(dX, ca.DM.eye(np_))))
-        self.tangent = ca.Function("tangent", [X, dX, self.p, d], [X_new, tangent[:3 * n, :], y, tangent[3 * n:, :]],
-                                   ["x", "dx", "p", "d"], ["x_next", "dx_next", "y", "dy"], CSE)
-        Xbar, w = ca.MX.sym("xbar", 3 * n, self.ny), ca.MX.sym("w", self.ny)  # seeds of X' and of y = diag(w)
-        adjoint = ca.densify(ca.jtimes(out, arg, ca.vertcat(Xbar, ca.diag(w)), True))
-        self.adjoint = ca.Function("adjoint", [Xbar, X, self.p, d, w], [adjoint[:3 * n, :], adjoint[3 * n:, :]],
-                                   ["xbar_next", "x", "p", "d", "w"], ["xbar", "pbar"], CSE)
-
-        F = self._factors(kin)  # Y^T = Phi (s - H)^T + e (Phi' Yd^T + Phi'' V^2 m) and L = Lambda^-1 Phi, (N, W)
-        YT = ca.mtimes(F["Phi"], F["sH"].T)
-        if self.e:
-            YT += ca.mtimes(F["dPhi"], F["Yd"].T) + _scale(F["ddPhi"], cols=F["V2m"].T)
-        factors = ca.Function("factors", [self.p, d], [ca.densify(YT), ca.densify(_scale(F["Phi"], 1 / F["Lam"]))], CSE)
-        self._factors_call = _Buffered(factors.map(CHUNK))
-        self._factors_call.bind(0, np.ascontiguousarray(np.tile(self.p0, (CHUNK, 1))))
-        self._factors_call.res(0, np.empty((CHUNK, W, N)), 1, np.empty((CHUNK, W, N)))
-
-        # the initial state (Coupling.initial_state): at rest, M(0) a = F(0), by Woodbury for I + Phi m Phi^T
-        d0 = ca.MX.sym("d0", d.numel())
-        k0 = self._kinematics(ca.DM(0.0), d0[self.layout["jet"].start:self.layout["jet"].stop],
-                              d0[self.layout["shapes"].start:self.layout["shapes"].stop])
-        s, V = self.sys, self.sys["V"]
-        Phi = k0["Phi"]
-        F_q = ca.mtimes(s["Kc"], k0["r"]) + V * ca.mtimes(s["Cc"], k0["dr"])
-        F_A = ca.mtimes(Phi, s["Ps"] - s["k1"] * k0["r"] - V * s["c1"] * k0["dr"] - V**2 * s["m"] * k0["ddr"])
-        Pm = _scale(Phi, cols=s["m"].T)
-        a_A = F_A - ca.mtimes(Pm, ca.solve(ca.MX.eye(W) + ca.mtimes(Phi.T, Pm), _tmv(Phi, F_A)))
-        a = ca.vertcat(ca.solve(ca.MX(s["M"]), F_q), a_A)
-        zero = ca.MX.zeros(n)
-        X0 = ca.densify(ca.vertcat(zero, zero, a))
-        y0 = self._signals(zero, zero, a, k0)
-        self.initial = ca.Function("initial", [self.p, d0],
-                                   [X0, y0, ca.densify(ca.jacobian(X0, self.p)), ca.densify(ca.jacobian(y0, self.p))])
-
-    # -- the per-step inputs ----------------------------------------------------------------------
-
-    def _inputs(self, i0: int, i1: int) -> np.ndarray:
-        """The input d of steps i0..i1-1 (t_i = i dt), one C-contiguous row per step (``self.layout``).
-
-        capinv = (I + Y L)^-1, Y L (W x W) formed by BLAS from Y and L of the mapped ``factors``.
-        """
-        sc, W, N, n = self.sc, self.W, self.N, i1 - i0
-        d = np.zeros((n, self.layout["capinv"].stop))
-        t = np.arange(i0, i1) * sc.dt
-        x = self.x_nominal + self.coupling.train.speed * t[:, None]
-        r = sc.irregularity.profile(x)
-        r3 = _third_derivative(sc.irregularity, x) if self.moving else np.zeros_like(x)
-        d[:, self.layout["t"]] = t[:, None]
-        d[:, self.layout["jet"]] = np.stack([x, *r, r3], axis=1).reshape(n, 5 * W)
-        if not isinstance(self.track, _Beam):  # (N, n W) each -> per step the column-major (N, W) blocks
-            shapes = np.stack([s.reshape(N, n, W).transpose(1, 2, 0) for s in sc.track.shapes(x.ravel())], axis=1)
-            d[:, self.layout["shapes"]] = shapes.reshape(n, 3 * N * W)
-        factors = self._factors_call  # mapped over CHUNK steps: the rows past n repeat the last step
-        factors.bind(1, np.ascontiguousarray(np.pad(d, [(0, CHUNK - n), (0, 0)], mode="edge")))
-        factors()
-        Y, L = factors.keep["out", 0][:n], factors.keep["out", 1][:n]  # (n, W, N): Y and L^T of each step
-        cap = np.linalg.inv(np.eye(W) + Y @ L.transpose(0, 2, 1))
-        d[:, self.layout["capinv"]] = cap.transpose(0, 2, 1).reshape(n, W * W)
-        return d
-
-    def _chunks(self, reverse=False):
-        """(i0, i1) over steps 1..steps, CHUNK at a time (backward for the adjoint), with a progress bar."""
-        bounds = [(i, min(i + CHUNK, self.sc.steps + 1)) for i in range(1, self.sc.steps + 1, CHUNK)]
-        with progress.enabled(self.progress), progress.bar(self.sc.steps, "step",
-                                                           "adjoint" if reverse else "tangent") as bar:
-            for i0, i1 in bounds[::-1] if reverse else bounds:
-                yield i0, i1
-                bar.update(i1 - i0)
-
-    def _initial(self):
-        X0, y0, dX0, dy0 = (v.full() for v in self.initial(self.p0, self._inputs(0, 1)[0]))
-        return X0.ravel(), y0.ravel(), dX0, dy0
-
-    # -- the sweeps: one buffered call per step ------------------------------------------------------
-
-    def primal(self, store: bool = False):
-        """The recorded signals (R, ny) and, with ``store``, every state (steps + 1, 3n)."""
-        steps, every = self.sc.steps, self.sc.every
-        X0, y0, _, _ = self._initial()
-        y = np.empty((steps + 1, self.ny))
-        y[0] = y0
-        states = np.empty((steps + 1 if store else 2, X0.size))
-        states[0] = X0
-        call = _Buffered(self.step)
-        call.bind(1, self.p0)
-        for i0, i1 in self._chunks():
-            d = self._inputs(i0, i1)
-            for i in range(i0, i1):
-                src, dst = (i - 1, i) if store else ((i - 1) % 2, i % 2)
-                call.bind(0, states[src], 2, d[i - i0])
-                call.res(0, states[dst], 1, y[i])
-                call()
-        _check_finite(self.sc, y)
-        return y[::every], states if store else None
-
-    def forward(self):
-        """(J (ny,), dJ/dp (ny, np)) by the tangent sweep."""
-        steps, every = self.sc.steps, self.sc.every
-        X, y0, dX0, dy0 = self._initial()
-        X, Xn = X.copy(), np.empty_like(X)
-        dX = np.ascontiguousarray(dX0.T)  # (np, 3n): the column-major (3n, np)
-        dXn = np.empty_like(dX)
-        window = _window(self.sc, self.outputs, steps // every + 1)
-        square, cross = window[0] * y0**2, (window[0] * y0)[:, None] * dy0  # sums over the records of y^2, y dy/dp
-        call = _Buffered(self.tangent)
-        call.bind(2, self.p0)
-        for i0, i1 in self._chunks():
-            d = self._inputs(i0, i1)
-            y, dy = np.empty((i1 - i0, self.ny)), np.empty((i1 - i0, len(self.params), self.ny))
-            for j in range(i1 - i0):
-                call.bind(0, X, 1, dX, 3, d[j])
-                call.res(0, Xn, 1, dXn, 2, y[j], 3, dy[j])
-                call()
-                X, Xn, dX, dXn = Xn, X, dXn, dX
-            recorded = np.arange(i0, i1) % every == 0
-            yw = y[recorded] * window[np.arange(i0, i1)[recorded] // every]
-            square = square + (yw * y[recorded]).sum(axis=0)
-            cross = cross + np.einsum("ij,ipj->jp", yw, dy[recorded])
-        _check_finite(self.sc, X)
-        return _rms(square, cross, window.sum(axis=0))
-
-    def reverse(self):
-        """(J (ny,), dJ/dp (ny, np)) by the adjoint sweep over stored states."""
-        every = self.sc.every
-        records, states = self.primal(store=True)
-        window = _window(self.sc, self.outputs, len(records))
-        records = records * window  # the samples outside the window do not count
-        R = window.sum(axis=0)
-        J = np.sqrt(np.divide((records**2).sum(axis=0), R, out=np.full(R.shape, np.nan), where=R > 0))
-        scale = np.divide(1.0, J * R, out=np.full_like(J, np.nan), where=J > 0)
-        Xbar, Xbar_prev = np.zeros((self.ny, states.shape[1])), np.empty((self.ny, states.shape[1]))
-        zero, pbar = np.zeros(self.ny), np.empty((self.ny, len(self.params)))
-        grad = np.zeros_like(pbar)
-        call = _Buffered(self.adjoint)
-        call.bind(2, self.p0)
-        call.res(1, pbar)
-        for i0, i1 in self._chunks(reverse=True):
-            d = self._inputs(i0, i1)
-            for i in range(i1 - 1, i0 - 1, -1):
-                w = records[i // every] * scale if i % every == 0 else zero
-                call.bind(0, Xbar, 1, states[i - 1], 3, d[i - i0], 4, w)
-                call.res(0, Xbar_prev)
-                call()
-                grad += pbar
-                Xbar, Xbar_prev = Xbar_prev, Xbar
-        _, y0, dX0, dy0 = self._initial()
-        grad += Xbar @ dX0 + (y0 * window[0] * scale)[:, None] * dy0
-        return J, grad
-
-
-class _Buffered:
-    """A casadi.Function evaluated on NumPy arrays through Function.buffer() (kept alive here)."""
-
-    def __init__(self, f):
-        self.f = f
-        self.buffer, self.evaluate = f.buffer()
-        self.keep = {}
-        for i in range(f.n_in()):
-            self.bind(i, np.zeros(f.nnz_in(i)))
-        for i in range(f.n_out()):
-            self.res(i, np.zeros(f.nnz_out(i)))
-
-    def bind(self, *pairs):
-        """bind(i, array, j, array, ...): input i reads the C-contiguous ``array`` (column-major nonzeros)."""
-        for i, array in zip(pairs[::2], pairs[1::2]):
-            self.keep["in", i] = array
-            self.buffer.set_arg(i, _flat(array))
-
-    def res(self, *pairs):
-        """res(i, array, ...): output i is written into the C-contiguous ``array``."""
-        for i, array in zip(pairs[::2], pairs[1::2]):
-            self.keep["out", i] = array
-            self.buffer.set_res(i, _flat(array))
-
-    def __call__(self):
-        self.evaluate()
-
-
-def _tmv(P, v):
-    """P^T v as (v^T P)^T: CasADi forms P^T otherwise, which costs more than the product."""
-    return ca.mtimes(v.T, P).T
-
-
-def _scale(P, rows=1.0, cols=1.0):
-    """P with row i times rows[i] and column j times cols[j] (elementwise: a diagonal product is slower)."""
-    n, w = P.shape
-    if not isinstance(rows, float):
-        P = ca.repmat(rows, 1, w) * P
-    if not isinstance(cols, float):
-        P = P * ca.repmat(cols, n, 1)
-    return P
-
-
-def _flat(array: np.ndarray) -> memoryview:
-    """The nonzeros of a buffer, without a copy."""
-    if not array.flags.c_contiguous:
-        raise ValueError("a buffer must be C-contiguous")
-    return memoryview(array.reshape(-1))
-
-
-def _inverse(S):
-    """S^-1 of a vehicle's effective matrix: by NumPy when numeric, else in the graph."""
-    if isinstance(S, ca.DM):
-        return ca.DM(np.linalg.inv(S.full()))
-    return ca.solve(S, ca.MX.eye(S.shape[0]))
 
 
 def _third_derivative(irregularity, x) -> np.ndarray:
@@ -713,6 +547,11 @@ def _third_derivative(irregularity, x) -> np.ndarray:
     if isinstance(irregularity, irr.HarmonicIrregularity):
         k = irr.TWO_PI / irregularity.wavelength
         return -irregularity.amplitude * k**3 * np.cos(k * np.asarray(x) + irregularity.phase)
+    if isinstance(irregularity, irr.DipIrregularity):
+        k = irr.TWO_PI / irregularity.length
+        offset = np.asarray(x) - irregularity.position
+        inside = np.abs(offset) <= irregularity.length / 2
+        return 0.5 * irregularity.depth * inside * k**3 * np.sin(k * offset)
     if isinstance(irregularity, irr.MeasuredIrregularity):
         return irregularity.spline(np.asarray(x), 3)
     if isinstance(irregularity, irr.SpectralIrregularity):
@@ -728,13 +567,3 @@ def _third_derivative(irregularity, x) -> np.ndarray:
         "leave out the speed and the offsets, or use another irregularity kind")])
 
 
-def _check_finite(sc, values):
-    if not np.all(np.isfinite(values)):
-        raise SimulationError(f"{sc.source}: the state became non-finite; check the parameters, or reduce dt")
-
-
-def _rms(square, cross, R):
-    """J = sqrt(sum y^2 / R) and dJ/dp = sum y dy/dp / (J R); NaN where J = 0 or nothing counts (R = 0)."""
-    J = np.sqrt(np.divide(square, R, out=np.full_like(square, np.nan), where=R > 0))
-    scale = np.divide(1.0, J * R, out=np.full_like(J, np.nan), where=J > 0)
-    return J, cross * scale[:, None]

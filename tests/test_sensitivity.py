@@ -1,6 +1,9 @@
-"""Sensitivities (runtime/sensitivities.py): the AD gradient against central finite differences of the
-NumPy simulation (runtime.simulate, written independently of the CasADi model), the CasADi primal run
-against the NumPy run, forward against reverse, the FE track, the JSON and the bad input."""
+"""Sensitivities (runtime/sensitivities.py, runtime/tangent.py): the gradient against central finite
+differences of runtime.simulate in every configuration (formulations, static and rest start, with and
+without the static correction, beam and FE tracks, every kind of parameter and irregularity), forward
+against reverse, the transposed pieces of the step against the pieces (on random vectors), the
+pseudo-loads against the derivative of the coupled equations of runtime.coupling.Coupling.dense, the
+JSON and the bad input."""
 
 import json
 import warnings
@@ -9,11 +12,11 @@ import numpy as np
 import pytest
 
 import runtime
-from runtime import irregularity, scenario
+from runtime import compiled, irregularity, scenario, tangent
 from runtime import sensitivities as S
 from runtime.cli import main
 from runtime.coupling import StructuredStepper
-from runtime.simulation import simulate
+from runtime.simulation import build, simulate
 from scenarios import as_toml
 
 TRACK = {"model": "beam", "length": 60.0, "bending_stiffness": 1.33e7, "mass_per_length": 1500.0,
@@ -27,25 +30,38 @@ KINDS = {  # one parameter of each kind, then every numeric key of the beam trac
     **{f"track {key}": f"track.{key}" for key in S.BEAM_KEYS},
 }
 OUTPUTS = list(S.OUTPUTS)
+CONFIGURATIONS = [("full", "static", True), ("paper", "static", True), ("full", "rest", False), ("paper", "rest", True)]
+FE = {"model": "fe", "length": 12.0, "element_size": 0.3, "width": 3.0, "modes": 6, "damping_ratio": 0.05,
+      "ends": "rollers", "rail": {"bending_stiffness": 1.33e7, "mass_per_length": 121.3},
+      "pads": {"stiffness": 1.3e8, "damping": 1.5e5, "spacing": 0.6}, "sleepers": {"mass": 251.0},
+      "layers": [{"name": name, "thickness": h, "youngs_modulus": e, "poisson_ratio": nu, "density": rho}
+                 for name, h, e, nu, rho in (("ballast", 0.3, 1.5e8, 0.27, 1800.0), ("bed", 0.6, 1.2e8, 0.28, 1950.0))]}
 
 
-def base(formulation="paper", **tables):
+def base(formulation="full", initial="static", correction=True, **tables):
     """A coach wholly on a 60 m beam for 200 steps (0.1 s), probes between its wheels and ahead of it. The
-    window (10-50 m) leaves out the rear wheels until they pass x = 10 m; the start is at rest, the modes
-    uncorrected (what this CasADi model differentiates)."""
+    window (10-50 m) leaves out the rear wheels until they pass x = 10 m."""
     data = {"train": {"vehicles": ["double_deck_coach"], "speed_kmh": 250.0, "start": 30.0},
-            "track": dict(TRACK, static_correction=False),
+            "track": dict(TRACK, static_correction=correction),
             "irregularity": {"kind": "harmonic", "amplitude": 0.001, "wavelength": 12.0},
-            "solver": {"dt": 5e-4, "duration": 0.1, "formulation": formulation, "initial": "rest"},
+            "solver": {"dt": 5e-4, "duration": 0.1, "formulation": formulation, "initial": initial},
             "output": {"probes": [20.0, 40.0], "every": 2, "window": [10.0, 50.0]}}
     data.update(tables)
     return data
 
 
+def fe_case(formulation="paper", correction=True):
+    """A two-axle wagon on the 12 m FE section, 200 steps."""
+    return base(track=FE | {"static_correction": correction},
+                train={"vehicles": ["two_axle_wagon"], "speed_kmh": 100.0, "start": 11.0},
+                solver={"dt": 2e-4, "duration": 0.04, "formulation": formulation},
+                output={"probes": [6.0], "window": [0.0, 12.0]})
+
+
 def central_difference(sc, name, value, h):
     """dJ/dp by central differences D(h) = (J(p + h) - J(p - h)) / 2h, Richardson-extrapolated,
     (4 D(h) - D(2h)) / 3 (error O(h^4)); each J the rms over the time samples of runtime.simulate."""
-    key = name if name.startswith(("train.", "track.")) else f"parameters.{name}"
+    key = name if name.startswith(("train.", "track.", "contact.")) else f"parameters.{name}"
 
     def J(x):
         ds = simulate(sc.replaced({key: x}))
@@ -63,81 +79,150 @@ def flat(result, part, name=None):
     return np.concatenate([result[part][o] if name is None else result[part][o][name] for o in OUTPUTS])
 
 
-@pytest.mark.parametrize("formulation", ["paper", "full"])
-def test_gradient_equals_central_differences_of_the_numpy_simulation(formulation):
+STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3}  # relative; others 1e-4
+
+
+def check_against_differences(sc, result, names):
     """Where an elasticity matters (|e| > 0.01) the relative error is under 1e-5; everywhere the error of
-    the elasticity is under 1e-6. With h = 1e-4 |p| the finite differences' own error (h^4 truncation,
-    rounding / h) is near 1e-8."""
-    sc = scenario.load(base(formulation))
-    result = runtime.sensitivity(sc, wrt=list(KINDS.values()), of=OUTPUTS)
+    the elasticity is under 1e-6. The relative steps keep the differences' own error (h^4 truncation,
+    rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track stiffnesses, on which the states depend so
+    weakly that rounding would dominate a smaller step; a larger step in an offset or the speed would move
+    a wheel's entry into the window across a sample."""
     J = flat(result, "value")
-    for kind, name in KINDS.items():
-        p = next(p for p in S.resolve(sc, [name], OUTPUTS)[0])
-        fd = central_difference(sc, name, p.value, 1e-4 * abs(p.value))
-        ad, elasticity = flat(result, "gradient", name), flat(result, "elasticity", name)
-        assert np.allclose(elasticity, ad * p.value / J, rtol=1e-12, atol=0)
+    for name in names:
+        p = S.resolve(sc, [name], OUTPUTS)[0][0]
+        fd = central_difference(sc, name, p.value, STEPS.get(name, 1e-4) * abs(p.value))
+        exact, elasticity = flat(result, "gradient", name), flat(result, "elasticity", name)
+        assert np.allclose(elasticity, exact * p.value / J, rtol=1e-12, atol=0)
         significant = np.abs(elasticity) > 0.01
-        assert significant.any(), f"{kind}: no output depends on {name}"
-        relative = np.abs(ad - fd)[significant] / np.abs(fd)[significant]
-        assert relative.max() < 1e-5, (kind, relative)
-        assert np.max(np.abs(ad - fd) * abs(p.value) / J) < 1e-6, kind
+        assert significant.any(), f"no output depends on {name}"
+        relative = np.abs(exact - fd)[significant] / np.abs(fd)[significant]
+        assert relative.max() < 1e-5, (name, relative)
+        assert np.max(np.abs(exact - fd) * abs(p.value) / J) < 1e-6, name
 
 
-@pytest.mark.parametrize("kind", ["none", "psd", "file"])
+@pytest.mark.parametrize("formulation, initial, correction", CONFIGURATIONS)
+def test_gradient_equals_central_differences_of_the_simulation(formulation, initial, correction):
+    sc = scenario.load(base(formulation, initial, correction))
+    check_against_differences(sc, runtime.sensitivity(sc, wrt=list(KINDS.values()), of=OUTPUTS), KINDS.values())
+
+
+@pytest.mark.parametrize("formulation, initial, correction", CONFIGURATIONS)
+def test_forward_and_reverse_give_the_same_gradient(formulation, initial, correction):
+    sc = scenario.load(base(formulation, initial, correction))
+    forward = runtime.sensitivity(sc, wrt=list(KINDS.values()), of=OUTPUTS, mode="forward")
+    reverse = runtime.sensitivity(sc, wrt=list(KINDS.values()), of=OUTPUTS, mode="reverse")
+    assert np.allclose(flat(forward, "value"), flat(reverse, "value"), rtol=1e-9, atol=0)  # two kernels' roundings
+    for name in KINDS.values():
+        f, r = flat(forward, "gradient", name), flat(reverse, "gradient", name)
+        assert np.abs(f - r).max() <= 1e-9 * np.abs(f).max(), name
+
+
+@pytest.mark.parametrize("kind", ["none", "psd", "file", "dip"])
 def test_speed_under_every_irregularity_kind(kind, tmp_path):
-    """A moving wheel follows the irregularity by its jet (z''' included): speed against finite differences.
-    A measured profile's cubic spline has a piecewise constant z''', undefined at its knots: the samples
-    are placed so that no wheel meets a knot at a time step (here V dt is 25/36 of their 0.05 m spacing)."""
+    """A moving wheel follows the irregularity by its jet, the third derivative included: speed against
+    finite differences. A measured profile's cubic spline has a piecewise constant third derivative,
+    undefined at its knots: the samples are placed so that no wheel meets a knot at a time step (V dt is
+    25/36 of their 0.05 m spacing); the dip's curvature jumps at its ends, which the small step avoids."""
     table = {"none": {"kind": "none"}, "psd": {"kind": "psd", "spectrum": "german_high", "seed": 3,
                                                "wavelength_min": 2.0, "wavelength_max": 50.0, "components": 200},
-             "file": {"kind": "file", "file": "profile.csv"}}[kind]
+             "file": {"kind": "file", "file": "profile.csv"},
+             "dip": {"kind": "dip", "depth": 0.002, "length": 3.0, "position": 33.07}}[kind]
     if kind == "file":
         irregularity.write_csv(irregularity.HarmonicIrregularity(0.001, 9.0), np.arange(-5.0123, 80.0, 0.05),
                                tmp_path / "profile.csv")
     sc = scenario.from_dict(base(irregularity=table), "test", tmp_path)
     result = runtime.sensitivity(sc, wrt=["train.speed_kmh"], of=OUTPUTS)
-    fd = central_difference(sc, "train.speed_kmh", 250.0, 2.5e-4 if kind == "file" else 0.025)
-    ad = flat(result, "gradient", "train.speed_kmh")
-    assert np.abs(ad - fd).max() / np.abs(fd).max() < 1e-5
+    fd = central_difference(sc, "train.speed_kmh", 250.0, 2.5e-4 if kind in ("file", "dip") else 0.025)
+    exact = flat(result, "gradient", "train.speed_kmh")
+    assert np.abs(exact - fd).max() / np.abs(fd).max() < 1e-5
 
 
-@pytest.mark.parametrize("formulation", ["paper", "full"])
-def test_casadi_primal_run_equals_the_numpy_run(formulation):
-    """Every recorded signal, against the NumPy stepper and the default (compiled) one."""
-    sc = scenario.load(base(formulation))
-    params, outputs = S.resolve(sc, list(KINDS.values()), OUTPUTS)
-    records, _ = S.Model(sc, params, outputs).primal()
-    for ds in (simulate(sc, stepper=StructuredStepper), simulate(sc)):
-        numpy = np.concatenate([ds[S.SIGNALS[o]].values for o in OUTPUTS], axis=1)
-        assert records.shape == numpy.shape
-        assert np.all(np.abs(records - numpy).max(axis=0) <= 1e-10 * np.abs(numpy).max(axis=0))
+def random_step(data, seed=0):
+    """The kernel's constants and an operator mid-run (t = 0.03 s) of a scenario, and a random generator."""
+    sc = scenario.load(data)
+    coupling, newmark = build(sc)
+    veh, trk, s = compiled.run_constants(coupling, newmark, StructuredStepper(coupling, newmark))
+    wk = compiled.work(coupling.N, coupling.W)
+    compiled._operator(veh.x0 + s.V * 0.03, veh, trk, s, wk, True)
+    return np.random.default_rng(seed), coupling, veh, trk, s, wk
 
 
-def test_forward_and_reverse_give_the_same_gradient():
-    sc = scenario.load(base("full"))
-    forward = runtime.sensitivity(sc, wrt=list(KINDS.values()), of=OUTPUTS, mode="forward")
-    reverse = runtime.sensitivity(sc, wrt=list(KINDS.values()), of=OUTPUTS, mode="reverse")
-    assert np.allclose(flat(forward, "value"), flat(reverse, "value"), rtol=1e-12, atol=0)
-    for name in KINDS.values():
-        f, r = flat(forward, "gradient", name), flat(reverse, "gradient", name)
-        assert np.abs(f - r).max() <= 1e-10 * np.abs(f).max()
+@pytest.mark.parametrize("formulation, correction, track", [(f, c, t) for f in ("paper", "full") for c in (True, False)
+                                                            for t in ("beam", "fe")])
+def test_the_transposed_pieces_of_the_step_are_the_transposes(formulation, correction, track, tmp_path, monkeypatch):
+    """<S^-1 b, l> = <b, S^-T l> and <rhs(x), m> = <x, rhs^T(m)> on random vectors: a term that goes into
+    the step and not into its transpose (or the other way) fails here."""
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    data = fe_case(formulation, correction) if track == "fe" else base(formulation, "static", correction)
+    rng, c, veh, trk, s, wk = random_step(data)
+    nq, N, W = c.nq, c.N, c.W
+    f_q, w, b_A, b_d = rng.normal(size=nq), rng.normal(size=W), rng.normal(size=N), rng.normal(size=W)
+    if not correction:
+        b_d[:] = 0.0
+    q, A, d = np.empty(nq), np.empty(N), np.empty(W)
+    compiled._solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
+    lq, lA, ld = rng.normal(size=nq), rng.normal(size=N), rng.normal(size=W)
+    f_bar, w_bar, bA_bar, bd_bar = np.empty(nq), np.empty(W), np.empty(N), np.empty(W)
+    compiled._solve_T(veh, trk, s, wk, lq, lA, ld, f_bar, w_bar, bA_bar, bd_bar)
+    forward = q @ lq + A @ lA + (d @ ld if correction else 0.0)
+    backward = f_q @ f_bar + w @ w_bar + b_A @ bA_bar + b_d @ bd_bar
+    assert abs(forward - backward) <= 1e-11 * abs(forward)
+    u, v, a = (rng.normal(size=c.size) for _ in range(3))
+    compiled._rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
+    mq, mw, mA = rng.normal(size=nq), rng.normal(size=W), rng.normal(size=N)
+    ub, vb, ab = np.zeros(c.size), np.zeros(c.size), np.zeros(c.size)
+    compiled._rhs_T(veh, trk, s, wk, mq, mw, mA, nq, ub, vb, ab)
+    dynamic = slice(0, nq + N)
+    forward = f_q @ mq + w @ mw + b_A @ mA
+    backward = u[dynamic] @ ub[dynamic] + v[dynamic] @ vb[dynamic] + a[dynamic] @ ab[dynamic]
+    assert abs(forward - backward) <= 1e-11 * abs(forward)
 
 
-FE = {"model": "fe", "length": 12.0, "element_size": 0.3, "width": 3.0, "modes": 6, "damping_ratio": 0.05,
-      "ends": "rollers", "rail": {"bending_stiffness": 1.33e7, "mass_per_length": 121.3},
-      "pads": {"stiffness": 1.3e8, "damping": 1.5e5, "spacing": 0.6}, "sleepers": {"mass": 251.0},
-      "layers": [{"name": name, "thickness": h, "youngs_modulus": e, "poisson_ratio": nu, "density": rho}
-                 for name, h, e, nu, rho in (("ballast", 0.3, 1.5e8, 0.27, 1800.0), ("bed", 0.6, 1.2e8, 0.28, 1950.0))]}
+@pytest.mark.parametrize("formulation, correction", [("full", True), ("paper", True), ("full", False)])
+def test_the_pseudo_loads_are_the_derivative_of_the_coupled_equations(formulation, correction):
+    """-dR/dp at a state, R = M a + C v + K u - F of Coupling.dense (the definition of the equations), by
+    central differences of the assembled system, against the kernel's structured pseudo-loads, for every
+    kind of parameter: a term in the equations that the pseudo-loads lack fails here."""
+    sc = scenario.load(base(formulation, "static", correction))
+    params, _ = S.resolve(sc, list(KINDS.values()), OUTPUTS)
+    sweeps = S.Sweeps(sc, params, OUTPUTS)
+    c = sweeps.coupling
+    rng = np.random.default_rng(2)
+    step = 100
+    t = step * sc.dt
+    u, v, a = (rng.normal(size=c.size) * scale for scale in (1e-4, 1e-3, 1e-1))
+    v[c.dynamic:], a[c.dynamic:] = 0.0, 0.0
+    r, dr, ddr, r3, _, _ = sweeps._inputs(np.array([step]))
+    loads = np.zeros((len(params), c.nq + 2 * c.W + c.N))
+    ny = len(sweeps.window[0])
+    zero = np.zeros((len(params), c.size))
+    tangent.at_time(t, r[0], dr[0], ddr[0], r3[0], u, v, a, zero, zero, zero, c.nq, sweeps.vehicle, sweeps.track,
+                    sweeps.step, sweeps._work(), sweeps.directions, sweeps.probes, sweeps.carbody, loads,
+                    np.zeros(ny), np.zeros((len(params), ny)))
+    k = c.kinematics(t)
+    L_q, L_w, L_A, L_d = np.split(loads, [c.nq, c.nq + c.W, c.nq + c.W + c.N], axis=1)
+    pseudo = np.concatenate([L_q, L_A + L_w @ k.Phi.T, L_d + L_w @ k.R.T], axis=1)
+
+    def residual(changes):
+        other, _ = build(sc.replaced(changes))
+        M, C, K, F = other.dense(other.kinematics(t))
+        return M @ a + C @ v + K @ u - F
+
+    for j, p in enumerate(params):
+        key = p.name if p.name.startswith(("train.", "track.")) else f"parameters.{p.name}"
+        h = 1e-4 * abs(p.value)
+        D = [(residual({key: p.value + m * h}) - residual({key: p.value - m * h})) / (2 * m * h) for m in (1, 2)]
+        expected = -(4 * D[0] - D[1]) / 3
+        assert np.abs(pseudo[j] - expected).max() <= 1e-6 * np.abs(expected).max(), p.name
 
 
 def test_fe_track(monkeypatch, tmp_path):
-    """The modal damping and a moving wheel by AD against finite differences; a layer's modulus by finite
-    differences, said so; the full formulation refuses a moving wheel (the FE shapes give no Phi''')."""
+    """The modal damping, a moving wheel (paper formulation) and a wheel's stiffness exactly against finite
+    differences, with the static correction and the static start; a layer's modulus by finite
+    differences, said so; the full formulation refuses a moving wheel (Phi'' jumps at the FE nodes)."""
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
-    data = base(track=FE | {"static_correction": False}, train={"vehicles": ["two_axle_wagon"], "speed_kmh": 100.0,
-                                                                 "start": 11.0},
-                solver={"dt": 2e-4, "duration": 0.04, "initial": "rest", "formulation": "paper"},
-                output={"probes": [6.0], "window": [0.0, 12.0]})
+    data = fe_case()
     sc = scenario.load(data)
     wrt = ["track.damping_ratio", "train.speed_kmh", "two_axle_wagon.wheelsets[0].primary.stiffness",
            "track.layers[0].youngs_modulus"]
@@ -148,15 +233,15 @@ def test_fe_track(monkeypatch, tmp_path):
     assert "finite differences" in str(caught[0].message)
     for name, value in (("track.damping_ratio", 0.05), ("train.speed_kmh", 100.0),
                         ("two_axle_wagon.wheelsets[0].primary.stiffness", sc.parameters[0][4])):
-        fd = central_difference(sc, name, value, 1e-4 * value)
-        ad = flat(result, "gradient", name)
-        assert np.abs(ad - fd).max() / np.abs(fd).max() < 1e-5, name
+        fd = central_difference(sc, name, value, 1e-3 * value)
+        exact = flat(result, "gradient", name)
+        assert np.abs(exact - fd).max() / np.abs(fd).max() < 1e-5, name
     modulus = flat(result, "elasticity", "track.layers[0].youngs_modulus")
     assert np.all(np.isfinite(modulus)) and np.abs(modulus).max() > 0.01
+    full = scenario.load(fe_case("full"))
     with pytest.raises(S.InputError, match="formulation"):
-        runtime.sensitivity(scenario.load(data | {"solver": {"dt": 2e-4, "duration": 0.04, "formulation": "full",
-                                                              "initial": "rest"}}),
-                            wrt=["train.speed_kmh"], of=OUTPUTS)
+        runtime.sensitivity(full, wrt=["train.speed_kmh"], of=OUTPUTS)
+    assert runtime.sensitivity(full, wrt=["track.damping_ratio"], of=OUTPUTS)["value"]
 
 
 def test_command_writes_the_pinned_json_and_a_tornado_chart(tmp_path, capsys):
@@ -202,15 +287,12 @@ def test_bad_names_exit_2_listing_the_valid_ones(tmp_path, capsys, change, words
     assert not out.exists()
 
 
-def test_what_is_not_differentiated_yet_is_refused(tmp_path, capsys):
+def test_hertz_contact_is_refused_until_differentiated(tmp_path, capsys):
     path = tmp_path / "case.toml"
-    data = base()
-    data["solver"] = {k: v for k, v in data["solver"].items() if k != "initial"}
-    data["track"] = {k: v for k, v in data["track"].items() if k != "static_correction"}
-    path.write_text(as_toml(data))
+    path.write_text(as_toml(base(contact={"model": "hertz"})))
     assert main(["sensitivity", str(path), "--wrt", "track.damping_ratio", "--of", "carbody_acceleration_rms"]) == 2
     err = capsys.readouterr().err
-    assert "solver.initial" in err and "track.static_correction" in err and "Traceback" not in err
+    assert "contact.model" in err and "Traceback" not in err
 
 
 def test_bad_override_and_several_problems_at_once(tmp_path, capsys):

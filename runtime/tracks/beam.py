@@ -68,53 +68,9 @@ class BeamTrack:
 
     @cached_property
     def residual_table(self) -> tuple[float, np.ndarray, np.ndarray]:
-        """(h, T, T') of T(s) on the nodes s_j = j h, 0 <= s_j <= 2L (module docstring). The spacing is at
-        most a quarter of 1/k_N and 0.05 m, which bounds the interpolation error by about 1e-4 of T(0). On
-        a section long against the decay length 1/beta, T is the periodic Green's function by images of
-        the infinite beam's, g(s) = (beta / 2k) e^(-beta|s|) (cos beta s + sin beta|s|) (Hetenyi 1946), less
-        its mean 1/(2Lk) and the N modal terms; otherwise (and without a foundation) the series split of
-        the module docstring. The cosine series are summed on the grid by FFT."""
-        import scipy.fft
-
-        L, EI, k, N = self.length, self.bending_stiffness, self.foundation_stiffness, self.modes
-        beta = (k / (4 * EI)) ** 0.25
-        images = beta * L >= 2.0
-        highest = N if images else 4 * N + 200  # the series split sums the n^-8 part to 4N + 200
-        M = scipy.fft.next_fast_len(max(int(math.ceil(2 * L / min(0.25 / (N * math.pi / L), 0.05))), 2 * highest + 2))
-        s = np.arange(M + 1) * (2 * L / M)  # theta_j = pi s_j / L = 2 pi j / M
-
-        def series(coefficients, first=1):
-            """(sum_n a_n cos(n theta_j), sum_n a_n sin(n theta_j)) over the grid, n from ``first``."""
-            a = np.zeros(M, dtype=complex)
-            a[first:first + len(coefficients)] = coefficients
-            z = np.fft.ifft(a) * M
-            z = np.append(z, z[0])  # s = 2L is s = 0 again
-            return z.real, z.imag
-
-        n = np.arange(1, N + 1)
-        if images:
-            kn = n * math.pi / L
-            cn = 1.0 / (L * (EI * kn**4 + k))
-            values, slopes = -1.0 / (2 * L * k) - series(cn)[0], series(kn * cn)[1]
-            reach = int(math.ceil(50 / (2 * beta * L)))  # every image with |s - 2Lj| < 50/beta, 0 <= s <= 2L
-            for j in range(-reach, reach + 2):
-                d = s - 2 * L * j
-                decay = np.exp(-beta * np.abs(d))
-                values += beta / (2 * k) * decay * (np.cos(beta * d) + np.sin(beta * np.abs(d)))
-                slopes -= beta**2 / k * decay * np.sin(beta * d)
-            return float(s[1]), values, slopes
-        theta = math.pi * s / L
-        bernoulli = math.pi**4 / 90 - math.pi**2 * theta**2 / 12 + math.pi * theta**3 / 12 - theta**4 / 48
-        d_bernoulli = -math.pi**2 * theta / 6 + math.pi * theta**2 / 4 - theta**3 / 12
-        scale = L**3 / (math.pi**4 * EI)
-        head_c = series(1.0 / n**4)[0]
-        head_s = series(1.0 / n**3)[1]
-        tail = np.arange(N + 1, highest + 1)  # the n^-8 part, to 1e-18 of its first term
-        k_tail = tail * math.pi / L
-        c_tail = k / (EI * k_tail**4 * (EI * k_tail**4 + k)) / L
-        values = scale * (bernoulli - head_c) - series(c_tail, first=N + 1)[0]
-        slopes = scale * math.pi / L * (d_bernoulli + head_s) + series(c_tail * k_tail, first=N + 1)[1]
-        return float(s[1]), values, slopes
+        """(h, T, T') of T(s) on the nodes s_j = j h, 0 <= s_j <= 2L (module docstring): residual_table."""
+        h, values, slopes = residual_table(self.length, self.bending_stiffness, self.foundation_stiffness, self.modes)
+        return float(h.real), values.real, slopes.real
 
     def residual(self, x, xi) -> np.ndarray:
         """(len(x), len(xi)) m/N: the static rail deflection at x per unit load at xi that the modes leave
@@ -125,6 +81,66 @@ class BeamTrack:
         h, values, slopes = self.residual_table
         table = lambda s: periodic_hermite(s, h, values, slopes, 2 * self.length)  # noqa: E731
         return np.where(inside, table(x - xi) - table(x + xi), 0.0)
+
+
+def residual_table(L, EI, k, N: int):
+    """(h, T, T') of T(s) on the nodes s_j = j h, 0 <= s_j <= 2L. The spacing is at most a quarter of 1/k_N
+    and 0.05 m, which bounds the interpolation error by about 1e-4 of T(0). On a section long against the
+    decay length 1/beta, T is the periodic Green's function by images of the infinite beam's,
+    g(s) = (beta / 2k) e^(-beta|s|) (cos beta s + sin beta|s|) (Hetenyi 1946), less its mean 1/(2Lk) and the
+    N modal terms; otherwise (and without a foundation) the series split of the module docstring. The
+    cosine series are summed on the grid by FFT.
+
+    Complex L, EI and k (a complex step, for the derivatives of runtime/sensitivities.py) give the table of
+    T + i dT: the grid and the choice of method follow the real parts, the nodes scale with L."""
+    import scipy.fft
+
+    real = lambda z: float(np.real(z))  # noqa: E731
+    beta = (k / (4 * EI)) ** 0.25
+    images = real(beta * L) >= 2.0
+    highest = N if images else 4 * N + 200  # the series split sums the n^-8 part to 4N + 200
+    # nodes: a spacing of at most the bound, half a node more so that a round length is not at a jump of M
+    M = scipy.fft.next_fast_len(max(int(math.ceil(2 * real(L) / min(0.25 / (N * math.pi / real(L)), 0.05) + 0.5)),
+                                    2 * highest + 2))
+    s = np.arange(M + 1) * (2 * L / M)  # theta_j = pi s_j / L = 2 pi j / M
+
+    def series(coefficients, first=1):
+        """(sum_n a_n cos(n theta_j), sum_n a_n sin(n theta_j)) over the grid, n from ``first``; linear in a_n."""
+        coefficients = np.asarray(coefficients)
+        if np.iscomplexobj(coefficients):
+            (c_re, s_re), (c_im, s_im) = series(coefficients.real, first), series(coefficients.imag, first)
+            return c_re + 1j * c_im, s_re + 1j * s_im
+        a = np.zeros(M, dtype=complex)
+        a[first:first + len(coefficients)] = coefficients
+        z = np.fft.ifft(a) * M
+        z = np.append(z, z[0])  # s = 2L is s = 0 again
+        return z.real, z.imag
+
+    n = np.arange(1, N + 1)
+    if images:
+        kn = n * math.pi / L
+        cn = 1.0 / (L * (EI * kn**4 + k))
+        values, slopes = -1.0 / (2 * L * k) - series(cn)[0], series(kn * cn)[1]
+        reach = int(math.ceil(50 / (2 * real(beta * L))))  # every image with |s - 2Lj| < 50/beta, 0 <= s <= 2L
+        for j in range(-reach, reach + 2):
+            d = s - 2 * L * j
+            distance = np.where(np.real(d) >= 0, d, -d)  # |d|, analytic in a complex step
+            decay = np.exp(-beta * distance)
+            values = values + beta / (2 * k) * decay * (np.cos(beta * d) + np.sin(beta * distance))
+            slopes = slopes - beta**2 / k * decay * np.sin(beta * d)
+        return s[1], values, slopes
+    theta = 2 * math.pi * np.arange(M + 1) / M
+    bernoulli = math.pi**4 / 90 - math.pi**2 * theta**2 / 12 + math.pi * theta**3 / 12 - theta**4 / 48
+    d_bernoulli = -math.pi**2 * theta / 6 + math.pi * theta**2 / 4 - theta**3 / 12
+    scale = L**3 / (math.pi**4 * EI)
+    head_c = series(1.0 / n**4)[0]
+    head_s = series(1.0 / n**3)[1]
+    tail = np.arange(N + 1, highest + 1)  # the n^-8 part, to 1e-18 of its first term
+    k_tail = tail * math.pi / L
+    c_tail = k / (EI * k_tail**4 * (EI * k_tail**4 + k)) / L
+    values = scale * (bernoulli - head_c) - series(c_tail, first=N + 1)[0]
+    slopes = scale * math.pi / L * (d_bernoulli + head_s) + series(c_tail * k_tail, first=N + 1)[1]
+    return s[1], values, slopes
 
 
 def periodic_hermite(s, h, values, slopes, period) -> np.ndarray:

@@ -1,0 +1,478 @@
+"""The tangent and the adjoint of the compiled step (runtime/compiled.py), for the sensitivities.
+
+A Newmark step solves the equations of motion at t_{n+1},
+
+    R(p; u', v', a') = M a' + C v' + K u' - F = 0,   v', a' the Newmark updates of u' from (u, v, a)
+
+(runtime/coupling.py). Differentiating it in a parameter p, the tangent (du, dv, da) of the discrete
+solution obeys the same step with the same operator S = K + a0 M + a1 C and a pseudo-load:
+
+    S du' = M dmu + C dcu - dR/dp (u', v', a'),   dmu, dcu the Newmark predictors of (du, dv, da)
+
+so a tangent direction reuses everything the primal step has factored at that time (_operator) and
+costs a _rhs, a _solve and the pseudo-load: O(N W) products and the vehicle blocks. The adjoint runs
+the transposed steps backward (_solve_T, _rhs_T), the pseudo-loads contracted with it.
+
+The pseudo-load is the parameter derivative of R at the primal state, the state held, in the
+structured slots of runtime.compiled (f_q, w, b_A, b_d): with z, z', z'' and P the wheels' kinematics
+and force at the state (compiled._wheels),
+
+    dz   = dPhi^T A + dr
+    dz'  = dPhi^T A' + e (dV Phi'^T A + V dPhi'^T A) + dV r' + V dr'
+    dz'' = dPhi^T A'' + e (2 dV Phi'^T A' + 2 V dPhi'^T A' + 2 V dV Phi''^T A + V^2 dPhi''^T A)
+           + 2 V dV r'' + V^2 dr''
+    dP   = dP_s + dKc^T q + dCc^T q' - dk1 z - dc1 z' - dm z'' - k1 dz - c1 dz' - m dz''
+    L_q = -(dM q'' + dC q' + dK q - dKc z - dCc z') + Kc dz + Cc dz',    L_w = dP
+    L_A = -(dD A' + d(omega^2) A) + dPhi P,    L_d = dR P
+
+(Hertz contact: the rows of runtime.coupling's Hertz system, likewise.) A parameter moves the shapes
+at the wheels by dPhi^(i) = (alpha + i beta) Phi^(i) + (dx + gamma x) Phi^(i+1), i the order of the
+x-derivative: dx = dx0 + t dV for a parameter that moves the wheels (the speed, an offset), and
+alpha, beta, gamma for the beam's length (-1/2L, -1/L, -1/L) and mass (-1/2m, 0, 0); likewise
+dr^(i) = r^(i+1) dx for the irregularity, and the residual R by its tangent tables (beam) or the
+x-derivative of its Hermite basis (FE). runtime/sensitivities.py builds these derivative data.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numba
+import numpy as np
+
+from runtime.compiled import (_FAST, SINE, _block_dot, _eliminate_hertz, _finish_hertz, _lu_factor, _lu_solve,
+                              _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs, _rhs_T,
+                              _rhs_hertz, _solve, _solve_T, _wheels, hermite_table)
+from runtime.contact import solve_compression
+
+# The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
+# (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma,
+# the modal d(omega^2) and dD (P, N), the beam residual's tangent tables (P, 2, nodes) with their
+# node-scaling coefficient rho (P,), the Hertz constant dG (P,); ``vehicle`` and ``table`` flag the
+# parameters whose vehicle matrices or residual table move; ``moving`` whether any moves the wheels,
+# ``shapes`` whether any changes the shapes at the wheels (then the products with the shapes' x-derivatives
+# up to the third are needed), ``slopes`` whether the residual's x-derivatives are (a moving wheel, the length).
+Directions = namedtuple("Directions", ["dM", "dC", "dK", "dKc", "dCc", "dm", "dk1", "dc1", "dPs", "dx0", "dV", "shape",
+                                       "dw2", "dD", "dT", "rho", "dG", "vehicle", "table", "moving", "shapes", "slopes"])
+# The rail probes: positions, Phi(x_p) (N, np), its parameter derivatives (P, N, np), and their Hermite
+# elements and bases for the FE track's residual.
+Probes = namedtuple("Probes", ["x", "Phi", "dPhi", "element", "basis"])
+
+
+# --- what every direction shares at one step --------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _products(wk, u, v, a, nq, out):
+    """out[k] for k = 0..8: Phi^(i)T A (i = 0..3), Phi^(i)T A' (i = 0..2), Phi^(i)T A'' (i = 0..1) at the wheels."""
+    N = wk.Phi.shape[0]
+    A, vA, aA = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
+    out[0], out[1], out[2], out[3] = np.dot(A, wk.Phi), np.dot(A, wk.dPhi), np.dot(A, wk.ddPhi), np.dot(A, wk.d3Phi)
+    out[4], out[5], out[6] = np.dot(vA, wk.Phi), np.dot(vA, wk.dPhi), np.dot(vA, wk.ddPhi)
+    out[7], out[8] = np.dot(aA, wk.Phi), np.dot(aA, wk.dPhi)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _residual_slopes(x, trk, wk, out_plus, out_minus):
+    """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j),
+    out_minus[i, j] = dT/ds at s = x_i - x_j (T even); Hermite track: out_plus[i, j] = h_i'^T G h_j."""
+    W = x.size
+    length = trk.params[1]
+    for i in range(W):
+        for j in range(W):
+            plus, minus = 0.0, 0.0
+            if trk.kind == SINE:
+                if 0.0 <= x[i] <= length and 0.0 <= x[j] <= length:
+                    h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
+                    plus = hermite_table(x[i] + x[j], h, values, slopes, True)
+                    s = x[i] - x[j]
+                    minus = np.sign(s) * hermite_table(abs(s), h, values, slopes, True)
+            elif wk.element[i] >= 0 and wk.element[j] >= 0:
+                p, q = 2 * wk.element[i], 2 * wk.element[j]
+                for c in range(4):
+                    t = 0.0
+                    for b in range(4):
+                        t += trk.residual[p + c, q + b] * wk.basis[j, b]
+                    plus += wk.basis[i, 4 + c] * t
+            out_plus[i, j] = plus
+            out_minus[i, j] = minus
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, dR):
+    """dR[i, k] of direction j: the wheels moved by dx and the beam's table by its tangent."""
+    W = x.size
+    length = trk.params[1]
+    rho = dirs.rho[j]
+    for i in range(W):
+        for k in range(W):
+            value = 0.0
+            if trk.kind == SINE:
+                if 0.0 <= x[i] <= length and 0.0 <= x[k] <= length:
+                    plus, minus = x[i] + x[k], x[i] - x[k]
+                    value = (dx[i] - dx[k] + rho * minus) * slopes_minus[i, k] - (dx[i] + dx[k] + rho * plus) * slopes_plus[i, k]
+                    if dirs.table[j]:
+                        h = trk.params[2]
+                        value += (hermite_table(abs(minus), h, dirs.dT[j, 0], dirs.dT[j, 1], False)
+                                  - hermite_table(plus, h, dirs.dT[j, 0], dirs.dT[j, 1], False))
+            else:
+                value = dx[i] * slopes_plus[i, k] + dx[k] * slopes_plus[k, i]
+            dR[i, k] = value
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _probe_residual(x, trk, wk, probes, dx, rho, table_j, dT, R_p, dR_p, derivative):
+    """R_p[p, w] = R(x_p, x_w) at the rail probes and, with ``derivative``, its derivative for the wheels
+    moved by dx and the beam table's tangent dT (``table_j``) with node scaling rho."""
+    npr, W = R_p.shape
+    length = trk.params[1]
+    for p in range(npr):
+        xp = probes.x[p]
+        for w in range(W):
+            value, dvalue = 0.0, 0.0
+            if trk.kind == SINE:
+                if 0.0 <= x[w] <= length:
+                    h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
+                    minus, plus = xp - x[w], xp + x[w]
+                    value = (hermite_table(abs(minus), h, values, slopes, False)
+                             - hermite_table(plus, h, values, slopes, False))
+                    if derivative:
+                        dvalue = ((-dx[w] + rho * minus) * np.sign(minus) * hermite_table(abs(minus), h, values, slopes, True)
+                                  - (dx[w] + rho * plus) * hermite_table(plus, h, values, slopes, True))
+                        if table_j:
+                            dvalue += (hermite_table(abs(minus), h, dT[0], dT[1], False)
+                                       - hermite_table(plus, h, dT[0], dT[1], False))
+            elif wk.element[w] >= 0 and probes.element[p] >= 0:
+                q, e = 2 * probes.element[p], 2 * wk.element[w]
+                for c in range(4):
+                    t, dt = 0.0, 0.0
+                    for b in range(4):
+                        t += trk.residual[q + c, e + b] * wk.basis[w, b]
+                        dt += trk.residual[q + c, e + b] * wk.basis[w, 4 + b]
+                    value += probes.basis[p, c] * t
+                    dvalue += probes.basis[p, c] * dt * dx[w]
+            R_p[p, w] = value
+            if derivative:
+                dR_p[p, w] = dvalue
+
+
+# --- the pseudo-loads ------------------------------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, r3, prod, slopes_plus,
+            slopes_minus, L_q, L_w, L_A, L_d, dR):
+    """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
+    in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP. dR is filled when the residual moves."""
+    N, W = trk.Lam.size, x.size
+    V, e, dV = s.V, s.e, dirs.dV[j]
+    alpha, beta, gamma = dirs.shape[j, 0], dirs.shape[j, 1], dirs.shape[j, 2]
+    dx = dirs.dx0[j] + t * dV
+    sc = dx + gamma * x
+    c0, c1, c2 = alpha, alpha + beta, alpha + 2 * beta
+    dPA = c0 * prod[0] + sc * prod[1]
+    dPV = c0 * prod[4] + sc * prod[5]
+    dPAA = c0 * prod[7] + sc * prod[8]
+    ddPA = c1 * prod[1] + sc * prod[2]
+    ddPV = c1 * prod[5] + sc * prod[6]
+    dddPA = c2 * prod[2] + sc * prod[3]
+    dz = dPA + r1 * dx
+    dzd = dPV + dV * r1 + V * r2 * dx
+    dzdd = dPAA + 2 * V * dV * r2 + V * V * r3 * dx
+    if e != 0.0:
+        dzd += e * (dV * prod[1] + V * ddPA)
+        dzdd += e * (2 * dV * prod[5] + 2 * V * ddPV + 2 * V * dV * prod[2] + V * V * dddPA)
+    t_w, t_q = np.empty(W), np.empty(nq)
+    L_w[:] = -(veh.k1 * dz + veh.c1 * dzd + veh.m * dzdd)
+    _block_dot(veh.Kc, dz, L_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Cc, dzd, t_q, veh.dofs, veh.wheels, False)
+    L_q += t_q
+    if dirs.vehicle[j]:
+        L_w += dirs.dPs[j] - dirs.dk1[j] * z - dirs.dc1[j] * zd - dirs.dm[j] * zdd
+        _block_dot(dirs.dKc[j], u[:nq], t_w, veh.dofs, veh.wheels, True)
+        L_w += t_w
+        _block_dot(dirs.dCc[j], v[:nq], t_w, veh.dofs, veh.wheels, True)
+        L_w += t_w
+        _block_dot(dirs.dM[j], a[:nq], t_q, veh.dofs, veh.dofs, False)
+        L_q -= t_q
+        _block_dot(dirs.dC[j], v[:nq], t_q, veh.dofs, veh.dofs, False)
+        L_q -= t_q
+        _block_dot(dirs.dK[j], u[:nq], t_q, veh.dofs, veh.dofs, False)
+        L_q -= t_q
+        _block_dot(dirs.dKc[j], z, t_q, veh.dofs, veh.wheels, False)
+        L_q += t_q
+        _block_dot(dirs.dCc[j], zd, t_q, veh.dofs, veh.wheels, False)
+        L_q += t_q
+    for n in range(N):
+        L_A[n] = -(dirs.dD[j, n] * v[nq + n] + dirs.dw2[j, n] * u[nq + n])
+    L_A += c0 * np.dot(wk.Phi, P) + np.dot(wk.dPhi, sc * P)
+    L_d[:] = 0.0
+    if s.correction and (dirs.slopes or dirs.table[j]):
+        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, dR)
+        L_d[:] = np.dot(dR, P)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y):
+    """y = [car-body accelerations | unloading rates (P_s - P)/P_s | rail deflections Phi_p^T A + R_p P]."""
+    nv, W = carbody.size, P.size
+    N = probes.Phi.shape[0]
+    for k in range(nv):
+        y[k] = a[carbody[k]]
+    for w in range(W):
+        y[nv + w] = (veh.Ps[w] - P[w]) / veh.Ps[w]
+    if probes.x.size:
+        y[nv + W:] = np.dot(u[nq:nq + N], probes.Phi) + np.dot(R_p, P)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy):
+    """dy of direction j: the tangent state's (du, da, dP the total force change) and the direct terms."""
+    nv, W = carbody.size, P.size
+    N = probes.Phi.shape[0]
+    for k in range(nv):
+        dy[k] = da[carbody[k]]
+    for w in range(W):
+        dy[nv + w] = -dP[w] / veh.Ps[w] + (P[w] * dirs.dPs[j, w] / veh.Ps[w] ** 2 if dirs.vehicle[j] else 0.0)
+    if probes.x.size:
+        dy[nv + W:] = (np.dot(np.ascontiguousarray(du[nq:nq + N]), probes.Phi)
+                       + np.dot(np.ascontiguousarray(u[nq:nq + N]), probes.dPhi[j]) + np.dot(R_p, dP) + np.dot(dR_p, P))
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
+    """The transpose of the state-linear part of compiled._wheels' P: adds P_bar's adjoint to the state's."""
+    N, W = wk.Phi.shape
+    t_q = np.empty(nq)
+    _block_dot(veh.Kc, P_bar, t_q, veh.dofs, veh.wheels, False)
+    u_bar[:nq] += t_q
+    _block_dot(veh.Cc, P_bar, t_q, veh.dofs, veh.wheels, False)
+    v_bar[:nq] += t_q
+    z_bar, zd_bar, zdd_bar = -veh.k1 * P_bar, -veh.c1 * P_bar, -veh.m * P_bar
+    u_bar[nq:nq + N] += np.dot(wk.Phi, z_bar)
+    u_bar[nq + N:] += z_bar
+    v_bar[nq:nq + N] += np.dot(wk.Phi, zd_bar)
+    a_bar[nq:nq + N] += np.dot(wk.Phi, zdd_bar)
+    if s.e != 0.0:
+        u_bar[nq:nq + N] += s.V * np.dot(wk.dPhi, zd_bar) + s.V * s.V * np.dot(wk.ddPhi, zdd_bar)
+        v_bar[nq:nq + N] += 2 * s.V * np.dot(wk.dPhi, zdd_bar)
+
+
+# --- the sweeps ------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
+              slopes_plus, slopes_minus, loads, R_p, y):
+    """At a primal state whose operator wk is formed: its wheels (z, z', z'', P), the products and slopes
+    the pseudo-loads need, the pseudo-loads of every direction (loads: L_q | L_w | L_A | L_d per row) and
+    the signals y."""
+    N, W = trk.Lam.size, veh.x0.size
+    x = veh.x0 + s.V * t
+    _wheels(veh, s, wk, u, v, a, nq, r, dr, ddr, veh.Ps, z, zd, zdd, P)
+    if dirs.shapes or s.e != 0.0:
+        _products(wk, u, v, a, nq, prod)
+    else:
+        prod[0] = np.dot(u[nq:nq + N], wk.Phi)
+    if s.correction and dirs.slopes:
+        _residual_slopes(x, trk, wk, slopes_plus, slopes_minus)
+    dR = np.empty((W, W))
+    for j in range(loads.shape[0]):
+        L = loads[j]
+        _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, slopes_plus,
+                slopes_minus, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
+    R_p[:] = 0.0
+    if s.correction:
+        _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, dirs.dT[0], R_p, R_p, False)
+    _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, dv, da, nq, P, L_w, R_p, dy):
+    """dy of direction j at a state: its tangent (du, dv, da) and the direct terms (L_w the direct dP)."""
+    W = veh.x0.size
+    x = veh.x0 + s.V * t
+    zero = np.zeros(W)
+    tz, tzd, tzdd, dP = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    _wheels(veh, s, wk, du, dv, da, nq, zero, zero, zero, zero, tz, tzd, tzdd, dP)
+    dP += L_w
+    dR_p = np.zeros(R_p.shape)
+    if s.correction:
+        _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j], dirs.dT[j],
+                        np.empty(R_p.shape), dR_p, True)
+    _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy)
+
+
+@numba.njit(cache=True)
+def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes, carbody, loads, y, dY):
+    """At one state of time t (the start): the pseudo-loads of every direction (``loads``, rows L_q | L_w |
+    L_A | L_d), the signals y and, for the tangents (du, dv, da) (P, size), their derivatives dY (P, ny)."""
+    W = veh.x0.size
+    _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+    z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    R_p = np.zeros((probes.x.size, W))
+    _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
+              slopes_plus, slopes_minus, loads, R_p, y)
+    for j in range(du.shape[0]):
+        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], dv[j], da[j], nq, P,
+                        loads[j, nq:nq + W], R_p, dY[j])
+
+
+@numba.njit(cache=True)
+def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, rows, signals, states):
+    """The primal steps (compiled._advance) on state = (u, v, a) (3, size) in place: the signals at the
+    recorded steps ``rows`` into ``signals`` and, when states has a row per step, every state after its step.
+    Returns the index of the first step whose state is not finite, -1 for none."""
+    N, W = trk.Lam.size, veh.x0.size
+    u, v, a = state[0], state[1], state[2]
+    f_q, w, b_A, b_d = np.empty(nq), np.empty(W), np.empty(N), np.zeros(W)
+    q, A, d, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(u.size)
+    z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    R_p = np.zeros((probes.x.size, W))
+    row = 0
+    for i in range(times.size):
+        x = veh.x0 + s.V * times[i]
+        _operator(x, veh, trk, s, wk, False)
+        _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
+        f_q += load_q[i]
+        w += load_w[i]
+        _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
+        if not np.isfinite(np.sum(q) + np.sum(A)):
+            return i
+        new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
+        _newmark_update(u, v, a, new, nq + N, s)
+        if states.shape[0] == times.size:
+            states[i, 0], states[i, 1], states[i, 2] = u, v, a
+        if row < rows.size and rows[row] == i:
+            _wheels(veh, s, wk, u, v, a, nq, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
+            if s.correction:
+                _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, trk.residual, R_p, R_p, False)
+            _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, signals[row])
+            row += 1
+    return -1
+
+
+@numba.njit(cache=True)
+def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes, carbody,
+            rows, window, square, cross):
+    """Steps times (the primal in place on u, v, a; the P tangents on du, dv, da (P, size)) and, at the
+    recorded steps ``rows`` (window weights window[row]), sums square += w y^2 and cross[:, j] += w y dy_j.
+    Returns the index of the first step whose state is not finite, -1 for none."""
+    N, W = trk.Lam.size, veh.x0.size
+    Pn = du.shape[0]
+    f_q, w, b_A, b_d = np.empty(nq), np.empty(W), np.empty(N), np.zeros(W)
+    q, A, d, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(u.size)
+    z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    loads = np.empty((Pn, nq + 2 * W + N))
+    y, dy = np.empty(square.size), np.empty(square.size)
+    R_p = np.zeros((probes.x.size, W))
+    row = 0
+    for i in range(times.size):
+        t = times[i]
+        _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+        _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
+        f_q += load_q[i]
+        w += load_w[i]
+        b_d[:] = 0.0
+        _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
+        if not np.isfinite(np.sum(q) + np.sum(A)):
+            return i
+        new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
+        _newmark_update(u, v, a, new, nq + N, s)
+        _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
+                  prod, slopes_plus, slopes_minus, loads, R_p, y)
+        recorded = row < rows.size and rows[row] == i
+        if recorded:
+            square += window[row] * y * y
+        for j in range(Pn):
+            L = loads[j]
+            _rhs(veh, trk, s, wk, du[j], dv[j], da[j], nq, f_q, w, b_A)
+            f_q += L[:nq]
+            w += L[nq:nq + W]
+            b_A += L[nq + W:nq + W + N]
+            _solve(veh, trk, s, wk, f_q, w, b_A, L[nq + W + N:], q, A, d)
+            new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
+            _newmark_update(du[j], dv[j], da[j], new, nq + N, s)
+            if recorded:
+                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], dv[j], da[j], nq, P,
+                                L[nq:nq + W], R_p, dy)
+                cross[:, j] += window[row] * y * dy
+        if recorded:
+            row += 1
+    return -1
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loads, R_p, u_bar, v_bar, a_bar, grad):
+    """Seed g on the signal ``entry`` at a state: its adjoint goes to the state's (u_bar, v_bar, a_bar) and its
+    direct terms to grad (P,)."""
+    nv, W, N = carbody.size, veh.x0.size, trk.Lam.size
+    x = veh.x0 + s.V * t
+    P_bar = np.zeros(W)
+    if entry < nv:
+        a_bar[carbody[entry]] += g
+        return
+    if entry < nv + W:
+        w = entry - nv
+        P_bar[w] = -g / veh.Ps[w]
+        for j in range(grad.size):
+            grad[j] += P_bar[w] * loads[j, nq + w]
+            if dirs.vehicle[j]:
+                grad[j] += g * P[w] * dirs.dPs[j, w] / veh.Ps[w] ** 2
+    else:
+        p = entry - nv - W
+        u_bar[nq:nq + N] += g * np.ascontiguousarray(probes.Phi[:, p])
+        P_bar[:] = g * R_p[p]
+        dR_p, dummy = np.zeros(R_p.shape), np.empty(R_p.shape)
+        for j in range(grad.size):
+            grad[j] += g * np.dot(u[nq:nq + N], np.ascontiguousarray(probes.dPhi[j, :, p])) + np.dot(P_bar, loads[j, nq:nq + W])
+            if s.correction:
+                _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j],
+                                dirs.dT[j], dummy, dR_p, True)
+                grad[j] += g * np.dot(dR_p[p], P)
+    _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar)
+
+
+@numba.njit(cache=True)
+def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, carbody, recorded, entries, seeds,
+            lam, grad):
+    """Backward over a segment: states[i] = (u, v, a) (3, size) of the primal at times[i], i = 0..n; lam (K, 3,
+    size) the adjoint of state n in, of state 0 out, for the K signal entries ``entries``; recorded[i] >= 0
+    the row of ``seeds`` (rows, K) that seeds state i. The contributions of steps 1..n and of the seeds of
+    states 1..n go to grad (K, P)."""
+    N, W = trk.Lam.size, veh.x0.size
+    Pn, n_dyn = grad.shape[1], nq + N
+    size = states.shape[2]
+    z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    loads = np.empty((Pn, nq + 2 * W + N))
+    y = np.empty(carbody.size + W + probes.x.size)
+    R_p = np.zeros((probes.x.size, W))
+    f_bar, w_bar, bA_bar, bd_bar = np.empty(nq), np.empty(W), np.empty(N), np.empty(W)
+    new_bar = np.empty(size)
+    for i in range(times.size - 1, 0, -1):
+        t = times[i]
+        u, v, a = states[i, 0], states[i, 1], states[i, 2]
+        _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+        _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
+                  prod, slopes_plus, slopes_minus, loads, R_p, y)
+        for k in range(lam.shape[0]):
+            ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
+            if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
+                _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq, P,
+                          loads, R_p, ub, vb, ab, grad[k])
+            for m in range(n_dyn):  # the Newmark update, transposed
+                acc = ab[m] + s.dt * s.gamma * vb[m]
+                new_bar[m] = ub[m] + s.a0 * acc
+                ub[m] = -s.a0 * acc
+                ab[m] = s.dt * (1.0 - s.gamma) * vb[m] - s.a3 * acc
+                vb[m] = vb[m] - s.a2 * acc
+            for m in range(n_dyn, size):  # d: algebraic
+                new_bar[m] = ub[m]
+                ub[m], vb[m], ab[m] = 0.0, 0.0, 0.0
+            _solve_T(veh, trk, s, wk, new_bar[:nq], new_bar[nq:n_dyn], new_bar[n_dyn:], f_bar, w_bar, bA_bar, bd_bar)
+            for j in range(Pn):
+                L = loads[j]
+                grad[k, j] += (np.dot(f_bar, L[:nq]) + np.dot(w_bar, L[nq:nq + W])
+                               + np.dot(bA_bar, L[nq + W:nq + W + N]) + np.dot(bd_bar, L[nq + W + N:]))
+            _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, ub, vb, ab)
