@@ -1,15 +1,17 @@
 """Cost of a gradient against one simulation of the same scenario (same run), and the peak memory of a
-gradient over 10^5 steps. Targets (issue 8): at most 5 times the simulation, under 4 GiB.
+reverse gradient over 10^5 steps. Targets (issue 16): at most 3 times one default simulation for 10
+parameters and 3 outputs, reverse-mode memory under 1 GiB.
 
-Scenario: examples/reference_train.toml (8 vehicles, 48 vehicle DOFs, 200 modes, 32 wheels, dt = 1e-4 s).
-Gradients with respect to the 10 parameters of PARAMETERS (every kind: masses, suspension, an offset,
-the speed, track keys) of carbody_acceleration_rms (one value per vehicle, 8) and of
-rail_deflection_rms (its one probe, 1 value), by the forward sweep, the reverse sweep and the
-automatic choice; graph construction included, imports not (a short warm-up run first). Against
-runtime.simulate with its default stepper (compiled, Numba) and with the NumPy StructuredStepper.
-All with one BLAS thread (threadpoolctl). Memory: a child process runs the reverse sweep (it stores
-every state) over --memory-steps steps, the section lengthened to 1250 m so that the train stays on
-it, and reports its peak resident set size (getrusage). Usage:
+Scenario: examples/reference_train.toml (8 vehicles, 48 vehicle DOFs, 200 modes, 32 wheels, dt = 1e-4 s,
+its defaults: full formulation, static correction, static start, interior window). Gradients with
+respect to the 10 parameters of PARAMETERS (every kind: masses, suspension, an offset, the speed, track
+keys) of the 3 outputs (carbody_acceleration_rms: 8 values, wheel_unloading_rate_rms: 32,
+rail_deflection_rms: 1) together by the automatic choice (forward here: 10 directions against 41
+entries), and of carbody_acceleration_rms alone by each sweep; the derivative data and the start
+included, imports and Numba's compilation not (a short warm-up run first). Against runtime.simulate
+with its default stepper (compiled). All with one BLAS thread (threadpoolctl). Memory: a child process
+runs the reverse sweep over --memory-steps steps, the section lengthened to 1250 m so that the train
+stays on it, and reports its peak resident set size (getrusage). Usage:
 
     python benchmarks/sensitivity_cost.py [--steps N] [--memory-steps N]
 """
@@ -30,7 +32,7 @@ import runtime
 from runtime import scenario
 
 REFERENCE = Path(__file__).parent.parent / "examples" / "reference_train.toml"
-OUTPUTS = ["carbody_acceleration_rms", "rail_deflection_rms"]
+OUTPUTS = ["carbody_acceleration_rms", "wheel_unloading_rate_rms", "rail_deflection_rms"]
 PARAMETERS = [
     "china_star_power_car.carbody.mass", "double_deck_coach.carbody.mass",
     "double_deck_coach.bogies[0].secondary.stiffness", "double_deck_coach.bogies[0].secondary.damping",
@@ -46,32 +48,30 @@ def timed(fn):
 
 
 def cost(steps: int) -> None:
-    from runtime.coupling import StructuredStepper
-
     sc = scenario.load(scenario.load(REFERENCE).replaced({"solver.duration": steps * 1e-4}))
     print(f"reference train, {sc.steps} steps, {len(PARAMETERS)} parameters")
     with threadpool_limits(limits=1):
-        warm = scenario.load(sc.replaced({"solver.duration": 10 * sc.dt}))  # imports and caches, not timed
+        warm = scenario.load(sc.replaced({"solver.duration": 10 * sc.dt}))  # imports and compilation, not timed
         runtime.simulate(warm)
         runtime.sensitivity(warm, wrt=PARAMETERS, of=OUTPUTS)
-        compiled = timed(lambda: runtime.simulate(sc))
-        numpy = timed(lambda: runtime.simulate(sc, stepper=StructuredStepper))
+        runtime.sensitivity(warm, wrt=PARAMETERS, of=OUTPUTS[:1], mode="reverse")
+        compiled = min(timed(lambda: runtime.simulate(sc)) for _ in range(3))
         print(f"simulation, default (compiled) stepper: {compiled:6.2f} s  ({compiled / sc.steps * 1e6:5.0f} us/step)")
-        print(f"simulation, NumPy StructuredStepper:    {numpy:6.2f} s  ({numpy / sc.steps * 1e6:5.0f} us/step)")
-        for output in OUTPUTS:
-            for mode in ("forward", "reverse", "auto"):
-                seconds = timed(lambda: runtime.sensitivity(sc, wrt=PARAMETERS, of=[output], mode=mode))
-                print(f"gradient of {output:24s} {mode:7s}: {seconds:6.2f} s  ({seconds / sc.steps * 1e6:5.0f} "
-                      f"us/step)  {seconds / compiled:5.1f} x compiled, {seconds / numpy:4.2f} x NumPy (target <= 5)")
+        cases = [(OUTPUTS, "auto"), (OUTPUTS[:1], "forward"), (OUTPUTS[:1], "reverse")]
+        for outputs, mode in cases:
+            seconds = timed(lambda: runtime.sensitivity(sc, wrt=PARAMETERS, of=outputs, mode=mode))
+            label = f"{len(outputs)} outputs" if len(outputs) > 1 else outputs[0]
+            print(f"gradient of {label:24s} {mode:7s}: {seconds:6.2f} s  ({seconds / sc.steps * 1e6:5.0f} us/step)  "
+                  f"{seconds / compiled:5.2f} x one simulation (target <= 3)")
 
 
 def memory(steps: int) -> None:
     """In a child process: the reverse sweep over ``steps`` steps; prints its peak RSS."""
     run = subprocess.run([sys.executable, __file__, "--child", str(steps)], capture_output=True, text=True, check=True)
     child = json.loads(run.stdout.splitlines()[-1])
-    print(f"reverse sweep over {child['steps']} steps ({child['state_bytes'] / 2**20:.0f} MiB of stored states): "
+    print(f"reverse sweep over {child['steps']} steps (all its states would be {child['state_bytes'] / 2**20:.0f} MiB): "
           f"{child['seconds']:.0f} s, peak RSS {child['peak'] / 2**30:.2f} GiB "
-          f"(before the sweep {child['before'] / 2**30:.2f} GiB; target < 4 GiB)")
+          f"(before the sweep {child['before'] / 2**30:.2f} GiB; target < 1 GiB)")
 
 
 def child(steps: int) -> None:

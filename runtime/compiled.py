@@ -713,43 +713,57 @@ def _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z):
     q += y
 
 
-@numba.njit(cache=True)
-def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows, out_u, out_acc, out_P, out_z,
-                   out_delta, status):
-    """The steps of StructuredStepper._hertz_step (see there for the equations), in place on u, v, a:
-    _operator_hertz, _rhs_hertz with the static loads, _eliminate_hertz, the contact solve
-    delta + T P(delta) = c, c = delta_s + z_k - Phi^T L_b - r (runtime.contact.solve_compression), and
-    _finish_hertz. Returns the index of the first step that failed, -1 for none; status[0] is then 1 when
-    the state became non-finite and 2 when the contact iterations did not converge."""
+@numba.njit(cache=True, fastmath=_FAST)
+def _step_hertz(x, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, new):
+    """One step of StructuredStepper._hertz_step (see there for the equations) from (u, v, a): _operator_hertz
+    at the wheel positions x (the shapes' derivatives with ``third``), _rhs_hertz with the static loads,
+    _eliminate_hertz, the contact solve delta + T P(delta) = c, c = delta_s + z_k - Phi^T L_b - r
+    (runtime.contact.solve_compression), and _finish_hertz: the contact forces into P and the new
+    [q; A; z; delta] into ``new``. Returns 0, 1 when the state became non-finite, 2 when the contact
+    iterations did not converge."""
     G, tolerance, iterations = hertz[0], hertz[1], int(hertz[2])
     W, N = veh.x0.size, trk.Lam.size
     n = nq + N + W
-    k = 2.0 / G**1.5
     f_q, f_z, b_A, y, z_k, L_b = np.empty(nq), np.empty(W), np.empty(N), np.empty(nq), np.empty(W), np.empty(N)
-    q, A, z, P, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(W), np.empty(u.size)
+    _operator_hertz(x, veh, trk, s, wk, third)
+    _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A)
+    f_z += veh.Ps
+    at_wheels = _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b)
+    delta = u[n:].copy()
+    if solve_compression(wk.system, delta_s + z_k - at_wheels - r, G, delta, tolerance, iterations) < 0:
+        return 2
+    k = 2.0 / G**1.5
+    for w in range(W):
+        P[w] = k * delta[w] ** 1.5 if delta[w] > 0.0 else 0.0
+    _finish_hertz(veh, wk, y, z_k, L_b, P, new[:nq], new[nq:nq + N], new[nq + N:n])
+    if not np.isfinite(np.sum(new[:n])):
+        return 1
+    new[n:] = delta
+    return 0
+
+
+@numba.njit(cache=True)
+def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows, out_u, out_acc, out_P, out_z,
+                   out_delta, status):
+    """The steps of StructuredStepper._hertz_step (_step_hertz), in place on u, v, a. Returns the index of the
+    first step that failed, -1 for none; status[0] is then 1 when the state became non-finite and 2 when
+    the contact iterations did not converge."""
+    W, N = veh.x0.size, trk.Lam.size
+    n = nq + N + W
+    P, new = np.empty(W), np.empty(u.size)
     row = 0
     for i in range(times.size):
-        _operator_hertz(veh.x0 + s.V * times[i], veh, trk, s, wk, False)
-        _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A)
-        f_z += veh.Ps
-        at_wheels = _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b)
-        delta = u[n:].copy()
-        if solve_compression(wk.system, delta_s + z_k - at_wheels - r[i], G, delta, tolerance, iterations) < 0:
-            status[0] = 2
+        failed = _step_hertz(veh.x0 + s.V * times[i], r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, False, P,
+                             new)
+        if failed:
+            status[0] = failed
             return i
-        for w in range(W):
-            P[w] = k * delta[w] ** 1.5 if delta[w] > 0.0 else 0.0
-        _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z)
-        if not np.isfinite(np.sum(q) + np.sum(A) + np.sum(z)):
-            status[0] = 1
-            return i
-        new[:nq], new[nq:nq + N], new[nq + N:n], new[n:] = q, A, z, delta
         _newmark_update(u, v, a, new, n, s)
         if row < rows.size and rows[row] == i:
             out_u[row] = u
             out_acc[row] = a[:nq]
             out_P[row] = P
-            out_z[row] = z
-            out_delta[row] = delta
+            out_z[row] = u[nq + N:n]
+            out_delta[row] = u[n:]
             row += 1
     return -1

@@ -199,7 +199,7 @@ class Coupling:
         a step; the accelerations (and the massless residual deflection d, with d'' = 0) from the equations
         at t = 0."""
         if self.contact is not None:
-            return self._hertz_initial_state(kind)
+            return self.hertz_start(kind)[:3]
         M, _, K, F = self.dense(self.kinematics(0.0))
         zero = np.zeros(self.size)
         if not np.all(np.isfinite(F)):
@@ -213,8 +213,9 @@ class Coupling:
         return u, zero.copy(), a
 
 
-    def _hertz_initial_state(self, kind: str):
-        """Hertz contact, as initial_state: ``"static"`` is the equilibrium at rest of the vehicles and the track
+    def hertz_start(self, kind: str):
+        """Hertz contact, as initial_state, and which start it is: (u, v, a, "kinematic" | "static" | "rest").
+        ``"static"`` is the equilibrium at rest of the vehicles and the track
         with the wheels moving with the rail point under them, z' = V (Phi'^T A + r'), z'' = V^2 (Phi''^T A + r'')
         (as compatibility makes them): K u + C_z z' + M_z z'' + E P = F, so that the start matches the
         compatibility model's as the contact stiffens. Where that would hold a wheel to the rail in tension
@@ -227,7 +228,7 @@ class Coupling:
         n = self.dynamic
         zero = np.zeros(self.size)
         if not np.all(np.isfinite(k.r)):
-            return zero, zero.copy(), np.full(self.size, np.nan)
+            return zero, zero.copy(), np.full(self.size, np.nan), kind
         if kind == "static":
             nq, N, V = self.nq, self.N, self.train.speed
             A, z = slice(nq, nq + N), slice(nq + N, n)
@@ -243,11 +244,12 @@ class Coupling:
                 moving = False
             if moving:
                 v[z], a[z] = B_v @ x + V * k.dr, B_a @ x + V**2 * k.ddr
-            else:  # a wheel would need a pull from the rail to follow it: the plain static equilibrium
-                x, delta = self.hertz_solve(K, F, k, np.zeros(n), self.static_compression.copy())
-                v[z] = B_v @ x + V * k.dr
-                a[:n] = np.linalg.solve(M, F - K @ x - C @ v[:n] - E @ self.contact.force(delta))
-            return np.concatenate([x, delta]), v, a
+                return np.concatenate([x, delta]), v, a, "kinematic"
+            # a wheel would need a pull from the rail to follow it: the plain static equilibrium
+            x, delta = self.hertz_solve(K, F, k, np.zeros(n), self.static_compression.copy())
+            v[z] = B_v @ x + V * k.dr
+            a[:n] = np.linalg.solve(M, F - K @ x - C @ v[:n] - E @ self.contact.force(delta))
+            return np.concatenate([x, delta]), v, a, "static"
         h, delta = self.contact, self.static_compression.copy()
         for _ in range(MAX_ITERATIONS):  # delta + R P(delta) = delta_s - r
             change = np.linalg.solve(np.eye(self.W) + k.R * h.stiffness(delta),
@@ -260,7 +262,7 @@ class Coupling:
                                   "irregularity and the hertz_constant")
         a = zero.copy()
         a[:n] = np.linalg.solve(M, F - E @ self.contact.force(delta))
-        return np.concatenate([np.zeros(n), delta]), zero.copy(), a
+        return np.concatenate([np.zeros(n), delta]), zero.copy(), a, "rest"
 
 
 def contact_tolerance(coupling) -> float:

@@ -137,6 +137,14 @@ class Sweeps:
         self.carbody = np.asarray(c.train.carbody_dof, dtype=np.int64)
         self.entries = _entries(sc, outputs)
         self.window = _window(sc, sc.steps // sc.every + 1)
+        self.hertz = c.contact is not None
+        if self.hertz:  # the compression at the static loads, and G, the tolerance and the iterations of the solve
+            from runtime.contact import MAX_ITERATIONS
+            from runtime.coupling import contact_tolerance
+
+            self.contact = (np.ascontiguousarray(c.static_compression, dtype=float),
+                            np.array([c.contact.constant, contact_tolerance(c), MAX_ITERATIONS]))
+        self.opened = 0  # wheel-steps with an open contact (Hertz)
 
     # -- the pieces ---------------------------------------------------------------------------------
 
@@ -158,43 +166,112 @@ class Sweeps:
         return r, dr, ddr, r3, load_q, load_w
 
     def _at_start(self, u, v, a, du, dv, da):
-        """(pseudo-loads (P, .), signals y, their derivatives dY (P, ny)) at t = 0."""
+        """(pseudo-loads (P, .), signals y, their derivatives dY (P, ny)) at t = 0; with Hertz contact also
+        the contact stiffness D there."""
         from runtime import tangent
 
         r, dr, ddr, r3, _, _ = self._inputs(np.zeros(1))
         c = self.coupling
-        P = len(self.params)
+        P, ny = len(self.params), len(self.window[0])
+        y, dY = np.zeros(ny), np.zeros((P, ny))
+        if self.hertz:
+            loads, D = np.zeros((P, c.nq + c.N + 3 * c.W)), np.zeros(c.W)
+            tangent.at_time_hertz(0.0, dr[0], u, v, a, du, dv, da, c.nq, self.vehicle, self.track, self.step,
+                                  self._work(), self.directions, self.probes, self.carbody, *self.contact, loads, D, y, dY)
+            return loads, y, dY, D
         loads = np.zeros((P, c.nq + 2 * c.W + c.N))
-        y, dY = np.zeros(len(self.window[0])), np.zeros((P, len(self.window[0])))
         tangent.at_time(0.0, r[0], dr[0], ddr[0], r3[0], u, v, a, du, dv, da, c.nq, self.vehicle, self.track, self.step,
                         self._work(), self.directions, self.probes, self.carbody, loads, y, dY)
-        return loads, y, dY
+        return loads, y, dY, None
 
     def initial(self):
         """The start and its tangents: (u, v, a), (du, dv, da) (P, size) each, y and dY at t = 0.
 
         Static start: K(0) u = F(0), so K(0) du = -dR/dp (u, 0, 0), the pseudo-load at the start as a dense
-        vector [L_q; L_A + Phi L_w; L_d + R L_w]. At rest: [M_qA, K_d] [a_qA; d] = F(0), likewise."""
+        vector [L_q; L_A + Phi L_w; L_d + R L_w]. At rest: [M_qA, K_d] [a_qA; d] = F(0), likewise. With Hertz
+        contact, :meth:`_hertz_initial`."""
         c, sc = self.coupling, self.sc
-        u, v, a = c.initial_state(sc.initial)
         P = len(self.params)
         zero = np.zeros((P, c.size))
-        loads, _, _ = self._at_start(u, v, a, zero, zero, zero)
-        nq, N, W = c.nq, c.N, c.W
-        k = c.kinematics(0.0)
-        L_q, L_w, L_A, L_d = np.split(loads, [nq, nq + W, nq + W + N], axis=1)
-        dense = np.concatenate([L_q, L_A + L_w @ k.Phi.T, L_d + L_w @ k.R.T], axis=1)
-        M, _, K, _ = c.dense(k)
-        du, dv, da = zero.copy(), zero.copy(), zero.copy()
-        if P:
-            if sc.initial == "static":
+        if self.hertz:
+            (u, v, a), (du, dv, da) = self._hertz_initial()
+        else:
+            u, v, a = c.initial_state(sc.initial)
+            loads = self._at_start(u, v, a, zero, zero, zero)[0]
+            nq, N, W = c.nq, c.N, c.W
+            k = c.kinematics(0.0)
+            L_q, L_w, L_A, L_d = np.split(loads, [nq, nq + W, nq + W + N], axis=1)
+            dense = np.concatenate([L_q, L_A + L_w @ k.Phi.T, L_d + L_w @ k.R.T], axis=1)
+            M, _, K, _ = c.dense(k)
+            du, dv, da = zero.copy(), zero.copy(), zero.copy()
+            if P and sc.initial == "static":
                 du = np.linalg.solve(K, dense.T).T
-            else:
+            elif P:
                 qA, d = slice(0, nq + N), slice(nq + N, c.size)
                 x = np.linalg.solve(np.hstack([M[:, qA], K[:, d]]), dense.T).T
                 da[:, qA], du[:, d] = x[:, qA], x[:, d]
-        _, y, dY = self._at_start(u, v, a, du, dv, da)
-        return (u, v, a), (np.ascontiguousarray(du), np.ascontiguousarray(dv), np.ascontiguousarray(da)), y, dY
+        du, dv, da = (np.ascontiguousarray(x) for x in (du, dv, da))
+        _, y, dY, _ = self._at_start(u, v, a, du, dv, da)
+        return (u, v, a), (du, dv, da), y, dY
+
+    def _hertz_initial(self):
+        """The Hertz start (runtime.coupling.Coupling.hertz_start) and its tangents. Its equations, over
+        [q; A; z] = x and delta, with M u'' + C u' + K u = F - E P the Hertz system and J its Newton matrix:
+
+            kinematic static start (v, a = 0 but z' = B_v x + V r', z'' = B_a x + V^2 r''):
+                J [dx; ddelta] = [L - E p_G - C_z dz' - M_z dz''; L_delta - R p_G],
+                dz', dz'' the derivatives of the wheels' kinematics at x held (the e-terms of runtime.tangent)
+            at rest (x = 0, v = 0): (I + R D) ddelta = L_delta - R p_G,  M da = L - E (D ddelta + p_G)
+
+        L, L_delta and p_G the pseudo-loads at the start (runtime.tangent._pseudo_hertz). The plain static
+        start, taken where the kinematic one would hold a wheel to the rail in tension, is not differentiated."""
+        from runtime import compiled
+
+        c, sc = self.coupling, self.sc
+        u, v, a, kind = c.hertz_start(sc.initial)
+        if kind == "static":
+            raise InputError(sc.source, [Problem(
+                "solver.initial", "the static start with Hertz contact fell back to the plain static equilibrium here (a "
+                "wheel would be pulled to the rail to follow it), and that start is not differentiated",
+                'write initial = "rest" in [solver] for a gradient, or reduce the speed or the irregularity')])
+        P, nq, N, W = len(self.params), c.nq, c.N, c.W
+        n = nq + N + W
+        du, dv, da = (np.zeros((P, c.size)) for _ in range(3))
+        if not P:
+            return (u, v, a), (du, dv, da)
+        zero = np.zeros((P, c.size))
+        loads, _, _, D = self._at_start(u, v, a, zero, zero, zero)
+        L = np.concatenate([loads[:, :nq], loads[:, nq + W:n], loads[:, nq:nq + W]], axis=1)  # over [q; A; z]
+        L_delta, p_G = loads[:, n:n + W], loads[:, n + W:]
+        k = c.kinematics(0.0)
+        M, C, K, _, E = c.hertz_dense(k)
+        zs = slice(nq + N, n)
+        if kind == "rest":
+            dd = np.linalg.solve(np.eye(W) + k.R * D, (L_delta - p_G @ k.R.T).T).T
+            da[:, :n] = np.linalg.solve(M, (L - (dd * D + p_G) @ E.T).T).T
+            du[:, n:] = dd
+            return (u, v, a), (du, dv, da)
+        V, dV = c.train.speed, self.directions.dV
+        x = c.train.x0
+        wk = self._work()
+        compiled._shapes(x, self.track, True, True, wk)
+        A = u[nq:nq + N]
+        d1, d2, d3 = A @ wk.dPhi, A @ wk.ddPhi, A @ wk.d3Phi
+        r, r1, r2, r3, _, _ = self._inputs(np.zeros(1))
+        alpha, beta, gamma = self.directions.shape.T
+        dx = self.directions.dx0
+        sc_ = dx + gamma[:, None] * x
+        dzd = dV[:, None] * (d1 + r1[0]) + V * ((alpha + beta)[:, None] * d1 + sc_ * d2 + r2[0] * dx)
+        dzdd = 2 * V * dV[:, None] * (d2 + r2[0]) + V**2 * ((alpha + 2 * beta)[:, None] * d2 + sc_ * d3 + r3[0] * dx)
+        B_v, B_a = np.zeros((W, n)), np.zeros((W, n))
+        B_v[:, nq:nq + N], B_a[:, nq:nq + N] = V * k.dPhi.T, V**2 * k.ddPhi.T
+        S = K + C[:, zs] @ B_v + M[:, zs] @ B_a
+        J = np.block([[S, E * D], [-E.T, np.eye(W) + k.R * D]])
+        rhs = np.concatenate([L - p_G @ E.T - dzd @ C[:, zs].T - dzdd @ M[:, zs].T, L_delta - p_G @ k.R.T], axis=1)
+        du[:] = np.linalg.solve(J, rhs.T).T
+        dv[:, zs] = du[:, :n] @ B_v.T + dzd
+        da[:, zs] = du[:, :n] @ B_a.T + dzdd
+        return (u, v, a), (du, dv, da)
 
     def _chunks(self, what: str, reverse: bool = False):
         """(i0, n): steps i0+1 .. i0+n, CHUNK at a time, with a progress bar."""
@@ -205,11 +282,38 @@ class Sweeps:
                 yield i0, n
                 bar.update(n)
 
-    def _check(self, failed: int, i0: int):
+    def _primal(self, steps, state, rows, signals, states):
+        """The primal steps ``steps`` on state (3, size) in place (runtime.tangent.primal): (failed, status)."""
+        from runtime import tangent
+
+        c, sc, wk = self.coupling, self.sc, self._work()
+        if self.hertz:
+            status = np.zeros(2, dtype=np.int64)
+            r = self._inputs(steps)[0]
+            failed = tangent.primal_hertz(steps * sc.dt, r, state, c.nq, self.vehicle, self.track, self.step, wk,
+                                          self.probes, self.carbody, *self.contact, rows, signals, states, status)
+            return failed, status
+        failed = tangent.primal(steps * sc.dt, *self._inputs(steps), state, c.nq, self.vehicle, self.track, self.step,
+                                wk, self.probes, self.carbody, rows, signals, states)
+        return failed, None
+
+    def _check(self, failed: int, i0: int, status=None):
+        """A failed step as the simulation reports it; counts the wheel-steps with an open contact (Hertz)."""
+        if status is not None:
+            self.opened += int(status[1])
         if failed >= 0:
             i = i0 + failed + 1
-            raise SimulationError(f"{self.sc.source}: the state became non-finite at step {i} "
-                                  f"(t = {i * self.sc.dt:.6g} s); check the parameters, or reduce dt")
+            what = "the Hertz contact did not converge" if status is not None and status[0] == 2 else \
+                "the state became non-finite"
+            raise SimulationError(f"{self.sc.source}: {what} at step {i} (t = {i * self.sc.dt:.6g} s); check the "
+                                  "parameters, or reduce dt")
+
+    def _warn_opened(self):
+        if self.opened:
+            warnings.warn(f"{self.sc.source}: a wheel left the rail during the run ({self.opened * self.sc.dt:.4g} "
+                          "wheel-seconds of open contact): the outputs are nonsmooth functions of the parameters where "
+                          "a contact opens or closes, and the gradient is that of the discrete solution with the run's "
+                          "contact history held", stacklevel=3)
 
     # -- the sweeps ---------------------------------------------------------------------------------
 
@@ -226,10 +330,19 @@ class Sweeps:
                 steps = i0 + 1 + np.arange(n)
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 window = np.ascontiguousarray(self.window[steps[rows] // sc.every])
-                failed = tangent.forward(steps * sc.dt, *self._inputs(steps), u, v, a, du, dv, da, c.nq, self.vehicle,
-                                         self.track, self.step, wk, self.directions, self.probes, self.carbody, rows,
-                                         window, square, cross)
-                self._check(failed, i0)
+                if self.hertz:
+                    r, dr, *_ = self._inputs(steps)
+                    status = np.zeros(2, dtype=np.int64)
+                    failed = tangent.forward_hertz(steps * sc.dt, r, dr, u, v, a, du, dv, da, c.nq, self.vehicle,
+                                                   self.track, self.step, wk, self.directions, self.probes, self.carbody,
+                                                   *self.contact, rows, window, square, cross, status)
+                    self._check(failed, i0, status)
+                else:
+                    failed = tangent.forward(steps * sc.dt, *self._inputs(steps), u, v, a, du, dv, da, c.nq,
+                                             self.vehicle, self.track, self.step, wk, self.directions, self.probes,
+                                             self.carbody, rows, window, square, cross)
+                    self._check(failed, i0)
+        self._warn_opened()
         J, grad = _rms(square, cross, self.window.sum(axis=0))
         return J[self.entries], grad[self.entries]
 
@@ -252,10 +365,8 @@ class Sweeps:
                 steps = i0 + 1 + np.arange(n)
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 signals = np.zeros((rows.size, len(y0)))
-                failed = tangent.primal(steps * sc.dt, *self._inputs(steps), state, c.nq, self.vehicle, self.track,
-                                        self.step, wk, self.probes, self.carbody, rows, signals,
-                                        np.zeros((0, 3, c.size)))
-                self._check(failed, i0)
+                failed, status = self._primal(steps, state, rows, signals, np.zeros((0, 3, c.size)))
+                self._check(failed, i0, status)
                 ys[steps[rows] // sc.every] = signals
                 checkpoints[i0 + n] = state.copy()
             R = self.window.sum(axis=0)
@@ -269,13 +380,18 @@ class Sweeps:
                 states = np.zeros((n + 1, 3, c.size))
                 states[0] = checkpoints[i0]
                 state = states[0].copy()
-                tangent.primal(steps[1:] * sc.dt, *self._inputs(steps[1:]), state, c.nq, self.vehicle, self.track,
-                               self.step, wk, self.probes, self.carbody, np.zeros(0, dtype=np.int64),
-                               np.zeros((0, len(y0))), states[1:])
+                self._primal(steps[1:], state, np.zeros(0, dtype=np.int64), np.zeros((0, len(y0))), states[1:])
                 recorded = np.where(steps % sc.every == 0, steps // sc.every, -1).astype(np.int64)
                 r, dr, ddr, r3, _, _ = self._inputs(steps)
-                tangent.adjoint(steps * sc.dt, r, dr, ddr, r3, states, c.nq, self.vehicle, self.track, self.step, wk,
-                                self.directions, self.probes, self.carbody, recorded, self.entries, seeds, lam, grad)
+                if self.hertz:
+                    tangent.adjoint_hertz(steps * sc.dt, dr, states, c.nq, self.vehicle, self.track, self.step, wk,
+                                          self.directions, self.probes, self.carbody, *self.contact, recorded,
+                                          self.entries, seeds, lam, grad)
+                else:
+                    tangent.adjoint(steps * sc.dt, r, dr, ddr, r3, states, c.nq, self.vehicle, self.track, self.step,
+                                    wk, self.directions, self.probes, self.carbody, recorded, self.entries, seeds, lam,
+                                    grad)
+        self._warn_opened()
         grad += seeds[0][:, None] * dY0[:, self.entries].T
         grad += np.einsum("kis,jis->kj", lam, np.stack(tangents, axis=1))
         return J[self.entries], grad
@@ -291,9 +407,6 @@ def _refuse_undifferentiated(sc, dirs=None) -> None:
               "formulation: the rail's curvature Phi'' is discontinuous at the FE nodes, so the results jump where a "
               "wheel's passage over a node moves across a time step, and have no derivative there",
               'use formulation = "paper" for these parameters, or leave out the speed and the offsets')
-    if sc.contact is not None:
-        c.add("contact.model", "the sensitivities do not yet differentiate the Hertz contact",
-              'write [contact] model = "compatibility" for a gradient')
     c.raise_if_any()
 
 
@@ -357,6 +470,8 @@ def directions(sc, coupling, params: list[Parameter]):
                     d[key][j, w] = J[key]
         elif p.kind == "track":
             _track_direction(sc, coupling, rest, p.value, d, j)
+        elif p.kind == "contact":  # G itself, or G = 4.57e-8 R^-0.149 (runtime.contact.zhai_constant)
+            d["dG"][j] = 1.0 if rest == "hertz_constant" else -0.149 * sc.contact.constant / p.value
     moving = bool(np.any(d["dx0"]) or np.any(d["dV"]))
     f = lambda x: np.ascontiguousarray(x)  # noqa: E731
     return Directions(**{k: f(v) for k, v in d.items()}, moving=moving, shapes=moving or bool(np.any(d["shape"])),
@@ -497,6 +612,19 @@ def _parameter(c: Collector, sc, name: str) -> Parameter | None:
             c.add("--wrt", f"'{name}' is not a parameter here", "use train.speed_kmh (the only train parameter)")
             return None
         return Parameter(name, float(sc.data["train"]["speed_kmh"]), "speed")
+    if head == "contact":
+        given = "hertz_constant" in sc.data.get("contact", {})
+        valid = "contact.hertz_constant" if given else "contact.wheel_radius"
+        if sc.contact is None:
+            c.add("--wrt", f"'{name}' is a parameter of the Hertz contact, and this scenario uses displacement "
+                  "compatibility", 'write [contact] model = "hertz" in the scenario, or leave it out')
+        elif rest != valid.split(".")[1]:
+            why = "G is given, so the wheel radius does not enter" if given else "G comes from the wheel radius here"
+            c.add("--wrt", f"'{name}' is not a parameter here ({why})", f"use {valid}")
+        else:
+            value = sc.contact.constant if given else sc.contact.wheel_radius
+            return Parameter(name, float(value), "contact")
+        return None
     if head == "track":
         ad, fd = ({k: float(track[k]) for k in BEAM_KEYS}, {}) if track["model"] == "beam" else _fe_parameters(track)
         if rest in ad or rest in fd:

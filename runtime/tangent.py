@@ -42,8 +42,7 @@ import numpy as np
 
 from runtime.compiled import (_FAST, SINE, _block_dot, _eliminate_hertz, _finish_hertz, _lu_factor, _lu_solve,
                               _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs, _rhs_T,
-                              _rhs_hertz, _solve, _solve_T, _wheels, hermite_table)
-from runtime.contact import solve_compression
+                              _rhs_hertz, _solve, _solve_T, _step_hertz, _wheels, hermite_table)
 
 # The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
 # (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma,
@@ -403,20 +402,20 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loads, R_p, u_bar, v_bar, a_bar, grad):
-    """Seed g on the signal ``entry`` at a state: its adjoint goes to the state's (u_bar, v_bar, a_bar) and its
-    direct terms to grad (P,)."""
+def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loads, direct, R_p, u_bar, a_bar, grad):
+    """Seed g on the signal ``entry`` at a state: its adjoint goes to the state's A and car-body accelerations
+    (u_bar, a_bar) and its direct terms to grad (P,), loads[:, direct:direct + W] being the direct dP.
+    Returns P_bar, the adjoint of the wheel forces, for the caller to take back to the state."""
     nv, W, N = carbody.size, veh.x0.size, trk.Lam.size
     x = veh.x0 + s.V * t
     P_bar = np.zeros(W)
     if entry < nv:
         a_bar[carbody[entry]] += g
-        return
-    if entry < nv + W:
+    elif entry < nv + W:
         w = entry - nv
         P_bar[w] = -g / veh.Ps[w]
         for j in range(grad.size):
-            grad[j] += P_bar[w] * loads[j, nq + w]
+            grad[j] += P_bar[w] * loads[j, direct + w]
             if dirs.vehicle[j]:
                 grad[j] += g * P[w] * dirs.dPs[j, w] / veh.Ps[w] ** 2
     else:
@@ -425,12 +424,28 @@ def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loa
         P_bar[:] = g * R_p[p]
         dR_p, dummy = np.zeros(R_p.shape), np.empty(R_p.shape)
         for j in range(grad.size):
-            grad[j] += g * np.dot(u[nq:nq + N], np.ascontiguousarray(probes.dPhi[j, :, p])) + np.dot(P_bar, loads[j, nq:nq + W])
+            grad[j] += (g * np.dot(u[nq:nq + N], np.ascontiguousarray(probes.dPhi[j, :, p]))
+                        + np.dot(P_bar, loads[j, direct:direct + W]))
             if s.correction:
                 _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j],
                                 dirs.dT[j], dummy, dR_p, True)
                 grad[j] += g * np.dot(dR_p[p], P)
-    _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar)
+    return P_bar
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _newmark_T(lam_u, lam_v, lam_a, dynamic, s, new_bar):
+    """The transpose of compiled._newmark_update: the adjoint (lam_u, lam_v, lam_a) of the new state, in
+    place, becomes that of the old one, and new_bar that of the solved unknowns."""
+    for m in range(dynamic):
+        acc = lam_a[m] + s.dt * s.gamma * lam_v[m]
+        new_bar[m] = lam_u[m] + s.a0 * acc
+        lam_u[m] = -s.a0 * acc
+        lam_a[m] = s.dt * (1.0 - s.gamma) * lam_v[m] - s.a3 * acc
+        lam_v[m] = lam_v[m] - s.a2 * acc
+    for m in range(dynamic, lam_u.size):  # algebraic
+        new_bar[m] = lam_u[m]
+        lam_u[m], lam_v[m], lam_a[m] = 0.0, 0.0, 0.0
 
 
 @numba.njit(cache=True)
@@ -459,20 +474,309 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
         for k in range(lam.shape[0]):
             ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
             if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
-                _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq, P,
-                          loads, R_p, ub, vb, ab, grad[k])
-            for m in range(n_dyn):  # the Newmark update, transposed
-                acc = ab[m] + s.dt * s.gamma * vb[m]
-                new_bar[m] = ub[m] + s.a0 * acc
-                ub[m] = -s.a0 * acc
-                ab[m] = s.dt * (1.0 - s.gamma) * vb[m] - s.a3 * acc
-                vb[m] = vb[m] - s.a2 * acc
-            for m in range(n_dyn, size):  # d: algebraic
-                new_bar[m] = ub[m]
-                ub[m], vb[m], ab[m] = 0.0, 0.0, 0.0
+                P_bar = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq,
+                                  P, loads, nq, R_p, ub, ab, grad[k])
+                _wheels_T(veh, s, wk, nq, P_bar, ub, vb, ab)
+            _newmark_T(ub, vb, ab, n_dyn, s, new_bar)
             _solve_T(veh, trk, s, wk, new_bar[:nq], new_bar[nq:n_dyn], new_bar[n_dyn:], f_bar, w_bar, bA_bar, bd_bar)
             for j in range(Pn):
                 L = loads[j]
                 grad[k, j] += (np.dot(f_bar, L[:nq]) + np.dot(w_bar, L[nq:nq + W])
                                + np.dot(bA_bar, L[nq + W:nq + W + N]) + np.dot(bd_bar, L[nq + W + N:]))
             _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, ub, vb, ab)
+
+
+# --- Hertz contact ---------------------------------------------------------------------------------
+# The state is [q; A; z; delta] (runtime.coupling); a row of ``loads`` is L_q | L_z | L_A | L_delta | p_G,
+# p_G = dP/dp at fixed delta (the Hertz constant's); the tangent of the contact force is dP = D ddelta + p_G.
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, slopes_plus, slopes_minus,
+                  L_q, L_z, L_A, L_d, p_G, dR):
+    """The pseudo-load -dR/dp of direction j with Hertz contact at the state (u, v, a) of time t, R the rows
+    of runtime.coupling's Hertz system: with P = 2 (delta/G)^(3/2) and delta_s = G (P_s/2)^(2/3),
+
+        L_q = -(dM q'' + dC q' + dK q - dKc z - dCc z'),   L_z = dP_s - dm z'' - dc1 z' - dk1 z + dKc^T q + dCc^T q'
+        L_A = -(dD A' + d(omega^2) A) + dPhi P,   L_delta = ddelta_s - dPhi^T A - dr - dR P,   p_G = -3/2 P dG/G"""
+    N, W = trk.Lam.size, x.size
+    n = nq + N
+    alpha, gamma = dirs.shape[j, 0], dirs.shape[j, 2]
+    dx = dirs.dx0[j] + t * dirs.dV[j]
+    sc = dx + gamma * x
+    dG = dirs.dG[j]
+    p_G[:] = -1.5 * (dG / G) * P
+    L_d[:] = delta_s * (dG / G) - (alpha * prod[0] + sc * prod[1] + r1 * dx)
+    L_q[:] = 0.0
+    L_z[:] = 0.0
+    if dirs.vehicle[j]:
+        q, vq, aq = u[:nq], v[:nq], a[:nq]
+        z, zd, zdd = u[n:n + W], v[n:n + W], a[n:n + W]
+        L_d += (2.0 / 3.0) * delta_s * dirs.dPs[j] / veh.Ps
+        t_w, t_q = np.empty(W), np.empty(nq)
+        L_z[:] = dirs.dPs[j] - dirs.dk1[j] * z - dirs.dc1[j] * zd - dirs.dm[j] * zdd
+        _block_dot(dirs.dKc[j], q, t_w, veh.dofs, veh.wheels, True)
+        L_z += t_w
+        _block_dot(dirs.dCc[j], vq, t_w, veh.dofs, veh.wheels, True)
+        L_z += t_w
+        _block_dot(dirs.dM[j], aq, t_q, veh.dofs, veh.dofs, False)
+        L_q -= t_q
+        _block_dot(dirs.dC[j], vq, t_q, veh.dofs, veh.dofs, False)
+        L_q -= t_q
+        _block_dot(dirs.dK[j], q, t_q, veh.dofs, veh.dofs, False)
+        L_q -= t_q
+        _block_dot(dirs.dKc[j], z, t_q, veh.dofs, veh.wheels, False)
+        L_q += t_q
+        _block_dot(dirs.dCc[j], zd, t_q, veh.dofs, veh.wheels, False)
+        L_q += t_q
+    for m in range(N):
+        L_A[m] = -(dirs.dD[j, m] * v[nq + m] + dirs.dw2[j, m] * u[nq + m])
+    L_A += alpha * np.dot(wk.Phi, P)
+    if dirs.shapes:
+        L_A += np.dot(wk.dPhi, sc * P)
+    if s.correction and (dirs.slopes or dirs.table[j]):
+        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, dR)
+        L_d -= np.dot(dR, P)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, delta_s, G, P, D, prod,
+                    slopes_plus, slopes_minus, loads, R_p, y):
+    """As _at_state, with Hertz contact (wk formed by compiled._operator_hertz): the contact forces P and
+    their stiffness D = dP/d delta, the pseudo-loads of every direction and the signals y."""
+    N, W = trk.Lam.size, veh.x0.size
+    n = nq + N + W
+    x = veh.x0 + s.V * t
+    k = 2.0 / G**1.5
+    for w in range(W):
+        d = u[n + w]
+        P[w] = k * d**1.5 if d > 0.0 else 0.0
+        D[w] = 1.5 * k * np.sqrt(d) if d > 0.0 else 0.0
+    A = u[nq:nq + N]
+    prod[0] = np.dot(A, wk.Phi)
+    if dirs.shapes:
+        prod[1] = np.dot(A, wk.dPhi)
+    if s.correction and dirs.slopes:
+        _residual_slopes(x, trk, wk, slopes_plus, slopes_minus)
+    dR = np.empty((W, W))
+    for j in range(loads.shape[0]):
+        L = loads[j]
+        _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, slopes_plus,
+                      slopes_minus, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
+    R_p[:] = 0.0
+    if s.correction:
+        _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, dirs.dT[0], R_p, R_p, False)
+    _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _contact_factor(wk, D, lu, pivots):
+    """The LU factors of I + T D, the contact's part of the tangent step (T = wk.system, the step's flexibility)."""
+    W = D.size
+    for i in range(W):
+        for k in range(W):
+            lu[i, k] = wk.system[i, k] * D[k] + (1.0 if i == k else 0.0)
+    _lu_factor(lu, pivots)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _tangent_hertz(veh, trk, s, wk, nq, du, dv, da, L, D, lu, pivots, new):
+    """The tangent of compiled._step_hertz: the Hertz step's elimination with the loads L, and the contact
+    linearised, (I + T D) ddelta = c - T p_G, dP = D ddelta + p_G; the new [dq; dA; dz; ddelta] into ``new``."""
+    N, W = trk.Lam.size, veh.x0.size
+    n = nq + N + W
+    f_q, f_z, b_A, y, z_k, L_b = np.empty(nq), np.empty(W), np.empty(N), np.empty(nq), np.empty(W), np.empty(N)
+    _rhs_hertz(veh, trk, s, du, dv, da, nq, f_q, f_z, b_A)
+    f_q += L[:nq]
+    f_z += L[nq:nq + W]
+    b_A += L[nq + W:n]
+    p_G = L[n + W:]
+    at_wheels = _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b)
+    c = L[n:n + W] + z_k - at_wheels - np.dot(wk.system, p_G)
+    _lu_solve(lu, pivots, c)
+    _finish_hertz(veh, wk, y, z_k, L_b, D * c + p_G, new[:nq], new[nq:nq + N], new[nq + N:n])
+    new[n:] = c
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _rhs_hertz_T(veh, trk, s, f_bar, fz_bar, bA_bar, nq, u_bar, v_bar, a_bar):
+    """The transpose of compiled._rhs_hertz, added to (u_bar, v_bar, a_bar) (q, A and z entries)."""
+    N, W = bA_bar.size, fz_bar.size
+    mu_q, cu_q, t_q, t_w = np.empty(nq), np.empty(nq), np.empty(nq), np.empty(W)
+    _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.Cc, fz_bar, t_q, veh.dofs, veh.wheels, False)
+    cu_q -= t_q
+    _block_dot(veh.Cc, f_bar, t_w, veh.dofs, veh.wheels, True)
+    mu = np.concatenate((mu_q, bA_bar, veh.m * fz_bar))
+    cu = np.concatenate((cu_q, trk.D * bA_bar, veh.c1 * fz_bar - t_w))
+    for k in range(mu.size):
+        u_bar[k] += s.a0 * mu[k] + s.a1 * cu[k]
+        v_bar[k] += s.a2 * mu[k] + s.a4 * cu[k]
+        a_bar[k] += s.a3 * mu[k] + s.a5 * cu[k]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, u_bar, v_bar, a_bar, grad):
+    """The transpose of _tangent_hertz: the adjoint new_bar of [q; A; z; delta] back to the state's (added to
+    u_bar, v_bar, a_bar), and the pseudo-loads' part of the gradient into grad (P,). _tangent_hertz's and
+    compiled._finish_hertz's and _eliminate_hertz's lines in reverse order."""
+    N, W = trk.Lam.size, veh.x0.size
+    n = nq + N + W
+    q_bar, A_bar, z_bar = new_bar[:nq], new_bar[nq:nq + N], new_bar[nq + N:n].copy()
+    t_w, t_q = np.empty(W), np.empty(nq)
+    _block_dot(veh.Z, q_bar, t_w, veh.dofs, veh.wheels, True)  # q = y + Z z
+    z_bar += t_w
+    y_bar = q_bar.copy()
+    _block_dot(veh.Xinv, z_bar, t_w, veh.wheels, veh.wheels, True)  # z = z_k - X^-1 P, A = L_b + Lambda^-1 Phi P
+    P_bar = np.dot(A_bar, wk.LPhi) - t_w
+    c_bar = new_bar[n:] + D * P_bar  # dP = D ddelta + p_G
+    pG_bar = P_bar.copy()
+    _lu_solve_transposed(lu, pivots, c_bar)  # ddelta = (I + T D)^-1 c
+    zk_bar = z_bar + c_bar  # c = L_delta + z_k - Phi^T L_b - T p_G
+    Lb_bar = A_bar - np.dot(wk.Phi, c_bar)
+    pG_bar -= np.dot(c_bar, wk.system)
+    fz_bar = np.empty(W)
+    _block_dot(veh.Xinv, zk_bar, fz_bar, veh.wheels, veh.wheels, True)  # z_k = X^-1 (f_z + Gq^T y)
+    _block_dot(veh.Gq, fz_bar, t_q, veh.dofs, veh.wheels, False)
+    y_bar += t_q
+    fq_bar = np.empty(nq)
+    _block_dot(veh.Sinv, y_bar, fq_bar, veh.dofs, veh.dofs, False)  # y = S_qq^-1 f_q (S_qq symmetric)
+    bA_bar = Lb_bar * trk.inv_lam  # L_b = Lambda^-1 b_A
+    for j in range(grad.size):
+        L = loads[j]
+        grad[j] += (np.dot(fq_bar, L[:nq]) + np.dot(fz_bar, L[nq:nq + W]) + np.dot(bA_bar, L[nq + W:n])
+                    + np.dot(c_bar, L[n:n + W]) + np.dot(pG_bar, L[n + W:]))
+    _rhs_hertz_T(veh, trk, s, fq_bar, fz_bar, bA_bar, nq, u_bar, v_bar, a_bar)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _signal_tangent_hertz(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, da, nq, P, D, p_G, R_p, dy):
+    """dy of direction j at a state with Hertz contact: dP = D ddelta + p_G."""
+    N, W = trk.Lam.size, veh.x0.size
+    x = veh.x0 + s.V * t
+    dP = D * du[nq + N + W:] + p_G
+    dR_p = np.zeros(R_p.shape)
+    if s.correction:
+        _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j], dirs.dT[j],
+                        np.empty(R_p.shape), dR_p, True)
+    _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy)
+
+
+@numba.njit(cache=True)
+def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes, carbody, delta_s, hertz, loads, D,
+                  y, dY):
+    """at_time with Hertz contact; also the contact stiffness D at the state."""
+    W = veh.x0.size
+    _operator_hertz(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+    P = np.empty(W)
+    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    R_p = np.zeros((probes.x.size, W))
+    _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, delta_s, hertz[0], P, D, prod,
+                    slopes_plus, slopes_minus, loads, R_p, y)
+    n = nq + trk.Lam.size + W
+    for j in range(du.shape[0]):
+        _signal_tangent_hertz(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, D,
+                              loads[j, n + W:], R_p, dY[j])
+
+
+@numba.njit(cache=True)
+def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s, hertz, rows, signals, states, status):
+    """primal with Hertz contact (compiled._step_hertz); status[0] as compiled._advance_hertz's, status[1] counts
+    the wheel-steps with an open contact."""
+    N, W = trk.Lam.size, veh.x0.size
+    n = nq + N + W
+    u, v, a = state[0], state[1], state[2]
+    P, new = np.empty(W), np.empty(u.size)
+    R_p = np.zeros((probes.x.size, W))
+    row = 0
+    for i in range(times.size):
+        x = veh.x0 + s.V * times[i]
+        failed = _step_hertz(x, r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, False, P, new)
+        if failed:
+            status[0] = failed
+            return i
+        _newmark_update(u, v, a, new, n, s)
+        for w in range(W):
+            if u[n + w] <= 0.0:
+                status[1] += 1
+        if states.shape[0] == times.size:
+            states[i, 0], states[i, 1], states[i, 2] = u, v, a
+        if row < rows.size and rows[row] == i:
+            if s.correction:
+                _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, trk.residual, R_p, R_p, False)
+            _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, signals[row])
+            row += 1
+    return -1
+
+
+@numba.njit(cache=True)
+def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes, carbody, delta_s, hertz, rows,
+                  window, square, cross, status):
+    """forward with Hertz contact; status as primal_hertz's."""
+    N, W = trk.Lam.size, veh.x0.size
+    n = nq + N + W
+    Pn = du.shape[0]
+    P, D, new = np.empty(W), np.empty(W), np.empty(u.size)
+    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    loads = np.empty((Pn, n + 2 * W))
+    y, dy = np.empty(square.size), np.empty(square.size)
+    R_p = np.zeros((probes.x.size, W))
+    lu, pivots = np.empty((W, W)), np.zeros(W, dtype=np.int64)
+    row = 0
+    for i in range(times.size):
+        t = times[i]
+        failed = _step_hertz(veh.x0 + s.V * t, r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, dirs.shapes, P, new)
+        if failed:
+            status[0] = failed
+            return i
+        _newmark_update(u, v, a, new, n, s)
+        _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, dr[i], delta_s, hertz[0], P, D, prod,
+                        slopes_plus, slopes_minus, loads, R_p, y)
+        for w in range(W):
+            if u[n + w] <= 0.0:
+                status[1] += 1
+        _contact_factor(wk, D, lu, pivots)
+        recorded = row < rows.size and rows[row] == i
+        if recorded:
+            square += window[row] * y * y
+        for j in range(Pn):
+            _tangent_hertz(veh, trk, s, wk, nq, du[j], dv[j], da[j], loads[j], D, lu, pivots, new)
+            _newmark_update(du[j], dv[j], da[j], new, n, s)
+            if recorded:
+                _signal_tangent_hertz(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, D,
+                                      loads[j, n + W:], R_p, dy)
+                cross[:, j] += window[row] * y * dy
+        if recorded:
+            row += 1
+    return -1
+
+
+@numba.njit(cache=True)
+def adjoint_hertz(times, dr, states, nq, veh, trk, s, wk, dirs, probes, carbody, delta_s, hertz, recorded, entries,
+                  seeds, lam, grad):
+    """adjoint with Hertz contact."""
+    N, W = trk.Lam.size, veh.x0.size
+    n = nq + N + W
+    Pn = grad.shape[1]
+    P, D = np.empty(W), np.empty(W)
+    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    loads = np.empty((Pn, n + 2 * W))
+    y = np.empty(carbody.size + W + probes.x.size)
+    R_p = np.zeros((probes.x.size, W))
+    lu, pivots = np.empty((W, W)), np.zeros(W, dtype=np.int64)
+    new_bar = np.empty(states.shape[2])
+    for i in range(times.size - 1, 0, -1):
+        t = times[i]
+        u, v, a = states[i, 0], states[i, 1], states[i, 2]
+        _operator_hertz(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+        _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, dr[i], delta_s, hertz[0], P, D, prod,
+                        slopes_plus, slopes_minus, loads, R_p, y)
+        _contact_factor(wk, D, lu, pivots)
+        for k in range(lam.shape[0]):
+            ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
+            if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
+                P_bar = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq,
+                                  P, loads, n + W, R_p, ub, ab, grad[k])
+                ub[n:] += D * P_bar
+            _newmark_T(ub, vb, ab, n, s, new_bar)
+            _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, ub, vb, ab, grad[k])

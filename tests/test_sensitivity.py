@@ -1,6 +1,6 @@
 """Sensitivities (runtime/sensitivities.py, runtime/tangent.py): the gradient against central finite
 differences of runtime.simulate in every configuration (formulations, static and rest start, with and
-without the static correction, beam and FE tracks, every kind of parameter and irregularity), forward
+without the static correction, beam and FE tracks, Hertz contact, every kind of parameter and irregularity), forward
 against reverse, the transposed pieces of the step against the pieces (on random vectors), the
 pseudo-loads against the derivative of the coupled equations of runtime.coupling.Coupling.dense, the
 JSON and the bad input."""
@@ -79,13 +79,14 @@ def flat(result, part, name=None):
     return np.concatenate([result[part][o] if name is None else result[part][o][name] for o in OUTPUTS])
 
 
-STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3}  # relative; others 1e-4
+STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3,
+         "contact.hertz_constant": 1e-3}  # relative; others 1e-4
 
 
 def check_against_differences(sc, result, names):
     """Where an elasticity matters (|e| > 0.01) the relative error is under 1e-5; everywhere the error of
     the elasticity is under 1e-6. The relative steps keep the differences' own error (h^4 truncation,
-    rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track stiffnesses, on which the states depend so
+    rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track stiffnesses and the Hertz constant, on which the states depend so
     weakly that rounding would dominate a smaller step; a larger step in an offset or the speed would move
     a wheel's entry into the window across a sample."""
     J = flat(result, "value")
@@ -287,12 +288,71 @@ def test_bad_names_exit_2_listing_the_valid_ones(tmp_path, capsys, change, words
     assert not out.exists()
 
 
-def test_hertz_contact_is_refused_until_differentiated(tmp_path, capsys):
+HERTZ = {"model": "hertz"}
+DIP = {"kind": "dip", "depth": 3e-4, "length": 1.0, "position": 36.0}  # an impact under the leading wheels
+
+
+@pytest.mark.parametrize("correction", [True, False])
+def test_hertz_gradient_equals_central_differences_and_reverse(correction):
+    """The kinematic static start, contact kept throughout: every kind of parameter."""
+    sc = scenario.load(base(correction=correction, contact=HERTZ))
+    names = list(KINDS.values())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no contact opens here
+        forward = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="forward")
+        reverse = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="reverse")
+    check_against_differences(sc, forward, names)
+    for name in names:
+        f, r = flat(forward, "gradient", name), flat(reverse, "gradient", name)
+        assert np.abs(f - r).max() <= 1e-9 * np.abs(f).max(), name
+
+
+def test_hertz_constant_and_wheel_radius():
+    """G matters at a dip; the wheel radius through G = 4.57e-8 R^-0.149 equals G's gradient times dG/dR."""
+    sc = scenario.load(base(contact=HERTZ | {"hertz_constant": 5.0e-8}, irregularity=DIP))
+    result = runtime.sensitivity(sc, wrt=["contact.hertz_constant"], of=OUTPUTS)
+    check_against_differences(sc, result, ["contact.hertz_constant"])
+    by_radius = scenario.load(base(contact=HERTZ | {"wheel_radius": 0.45}, irregularity=DIP))
+    G = by_radius.contact.constant
+    via = runtime.sensitivity(by_radius.replaced({"contact.hertz_constant": G}), wrt=["contact.hertz_constant"], of=OUTPUTS)
+    radius = runtime.sensitivity(by_radius, wrt=["contact.wheel_radius"], of=OUTPUTS)
+    assert np.allclose(flat(radius, "gradient", "contact.wheel_radius"),
+                       flat(via, "gradient", "contact.hertz_constant") * -0.149 * G / 0.45, rtol=1e-10, atol=0)
+
+
+def test_hertz_rest_start_warns_when_a_contact_opens():
+    """The start at rest on a 1 mm harmonic: the wheels over the crests lose contact in the first steps. The
+    gradient is still the discrete solution's (its contact history held), and a warning says so."""
+    data = base(initial="rest", contact=HERTZ)
+    data["solver"] |= {"duration": 0.005}
+    data["output"] |= {"every": 1, "window": [1.0, 55.0]}
+    sc = scenario.load(data)
+    names = ["double_deck_coach.carbody.mass", "double_deck_coach.bogies[0].offset", "track.foundation_stiffness",
+             "contact.wheel_radius"]
+    with pytest.warns(UserWarning, match="left the rail"):
+        forward = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="forward")
+    with pytest.warns(UserWarning, match="left the rail"):
+        reverse = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="reverse")
+    check_against_differences(sc, forward, names)
+    for name in names:
+        f, r = flat(forward, "gradient", name), flat(reverse, "gradient", name)
+        assert np.abs(f - r).max() <= 1e-9 * np.abs(f).max(), name
+
+
+def test_hertz_plain_static_start_and_contact_names_are_refused(tmp_path, capsys):
     path = tmp_path / "case.toml"
-    path.write_text(as_toml(base(contact={"model": "hertz"})))
-    assert main(["sensitivity", str(path), "--wrt", "track.damping_ratio", "--of", "carbody_acceleration_rms"]) == 2
+    short = {"kind": "harmonic", "amplitude": 0.002, "wavelength": 0.6}  # the wheels cannot follow it at speed
+    path.write_text(as_toml(base(contact=HERTZ, irregularity=short)))
+    args = ["--wrt", "track.damping_ratio", "--of", "carbody_acceleration_rms"]
+    assert main(["sensitivity", str(path), *args]) == 2
     err = capsys.readouterr().err
-    assert "contact.model" in err and "Traceback" not in err
+    assert "solver.initial" in err and 'initial = "rest"' in err and "Traceback" not in err
+    path.write_text(as_toml(base()))
+    assert main(["sensitivity", str(path), "--wrt", "contact.hertz_constant", *args[2:]]) == 2
+    assert 'model = "hertz"' in capsys.readouterr().err
+    path.write_text(as_toml(base(contact=HERTZ | {"hertz_constant": 5e-8})))
+    assert main(["sensitivity", str(path), "--wrt", "contact.wheel_radius", *args[2:]]) == 2
+    assert "use contact.hertz_constant" in capsys.readouterr().err
 
 
 def test_bad_override_and_several_problems_at_once(tmp_path, capsys):
