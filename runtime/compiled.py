@@ -49,9 +49,10 @@ Track = namedtuple("Track", ["kind", "params", "nodes", "values", "slopes", "res
                              "inv_lam"])
 Step = namedtuple("Step", ["V", "e", "a0", "a1", "a2", "a3", "a4", "a5", "dt", "gamma", "correction"])
 # per-step arrays: shapes and their x-derivatives at the wheels, Lambda^-1 Phi, R, the W x W system (LU in
-# place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values, x-derivatives)
+# place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values, x-derivatives),
+# and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2)
 Work = namedtuple("Work", ["Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "R", "system", "pivots", "element", "basis",
-                           "scratch"])
+                           "scratch", "gram"])
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,7 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
 def work(N: int, W: int) -> Work:
     return Work(np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)),
                 np.zeros((W, W)), np.zeros((W, W)), np.zeros(W, dtype=np.int64), np.full(W, -1),
-                np.zeros((W, 8)), np.zeros((6, W)))
+                np.zeros((W, 8)), np.zeros((6, W)), np.zeros((3, W, W)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -414,10 +415,13 @@ def _operator(x, veh, trk, s, wk, third):
     for n in range(N):
         for w in range(W):
             wk.LPhi[n, w] = wk.Phi[n, w] * trk.inv_lam[n]
-    system = np.dot(veh.X, np.dot(wk.Phi.T, wk.LPhi))
+    wk.gram[0] = np.dot(wk.Phi.T, wk.LPhi)
+    system = np.dot(veh.X, wk.gram[0])
     if full:
-        system += np.dot(veh.X2, np.dot(wk.dPhi.T, wk.LPhi))
-        system += (s.V * s.V * veh.m)[:, None] * np.dot(wk.ddPhi.T, wk.LPhi)
+        wk.gram[1] = np.dot(wk.dPhi.T, wk.LPhi)
+        wk.gram[2] = np.dot(wk.ddPhi.T, wk.LPhi)
+        system += np.dot(veh.X2, wk.gram[1])
+        system += (s.V * s.V * veh.m)[:, None] * wk.gram[2]
     if s.correction:
         system += np.dot(veh.Xd, wk.R)
     for w in range(W):
@@ -432,117 +436,148 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
     Newmark predictors (a0 u + a2 v + a3 a, a1 u + a4 v + a5 a) of q and A:
 
         f_q = M mu_q + C cu_q - Cc Phi^T cu_A,   b_A = mu_A + D cu_A
-        w = m Phi^T mu_A + c1 Phi^T cu_A - Cc^T cu_q (+ 2 V m Phi'^T cu_A in the full formulation)"""
-    N = trk.Lam.size
-    modal = np.empty((2, N))
-    for n in range(N):
-        un, vn, an = u[nq + n], v[nq + n], a[nq + n]
-        modal[0, n] = s.a0 * un + s.a2 * vn + s.a3 * an
-        modal[1, n] = s.a1 * un + s.a4 * vn + s.a5 * an
-        b_A[n] = modal[0, n] + trk.D[n] * modal[1, n]
-    cu_q = np.empty(nq)
-    for k in range(nq):
-        cu_q[k] = s.a1 * u[k] + s.a4 * v[k] + s.a5 * a[k]
+        w = m Phi^T mu_A + c1 Phi^T cu_A - Cc^T cu_q (+ 2 V m Phi'^T cu_A in the full formulation)
+
+    for B states at once: u, v, a (B, size), f_q (B, nq), w (B, W), b_A (B, N) (the primal B = 1, the tangent
+    directions B = P, so that the products with the shapes are matrix products)."""
+    B, N = u.shape[0], trk.Lam.size
+    modal = np.empty((2 * B, N))  # mu_A of each state, then cu_A of each
+    cu_q = np.empty((B, nq))
+    for b in range(B):
+        for n in range(N):
+            un, vn, an = u[b, nq + n], v[b, nq + n], a[b, nq + n]
+            modal[b, n] = s.a0 * un + s.a2 * vn + s.a3 * an
+            modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
+            b_A[b, n] = modal[b, n] + trk.D[n] * modal[B + b, n]
+        for k in range(nq):
+            cu_q[b, k] = s.a1 * u[b, k] + s.a4 * v[b, k] + s.a5 * a[b, k]
     at_wheels = np.dot(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
-    t_q = np.empty(nq)
-    _block_dot(veh.Mu, u, f_q, veh.dofs, veh.dofs, False)
-    _block_dot(veh.Mv, v, t_q, veh.dofs, veh.dofs, False)
-    f_q += t_q
-    _block_dot(veh.Ma, a, t_q, veh.dofs, veh.dofs, False)
-    f_q += t_q
-    _block_dot(veh.Cc, at_wheels[1], t_q, veh.dofs, veh.wheels, False)
-    f_q -= t_q
-    _block_dot(veh.Cc, cu_q, w, veh.dofs, veh.wheels, True)
-    w[:] = veh.m * at_wheels[0] + veh.c1 * at_wheels[1] - w
     if s.e != 0.0:
-        w += 2.0 * s.V * veh.m * np.dot(modal[1], wk.dPhi)
+        slopes = np.dot(modal[B:], wk.dPhi)
+    t_q, t_w = np.empty(nq), np.empty(w.shape[1])
+    for b in range(B):
+        _block_dot(veh.Mu, u[b], f_q[b], veh.dofs, veh.dofs, False)
+        _block_dot(veh.Mv, v[b], t_q, veh.dofs, veh.dofs, False)
+        f_q[b] += t_q
+        _block_dot(veh.Ma, a[b], t_q, veh.dofs, veh.dofs, False)
+        f_q[b] += t_q
+        _block_dot(veh.Cc, at_wheels[B + b], t_q, veh.dofs, veh.wheels, False)
+        f_q[b] -= t_q
+        _block_dot(veh.Cc, cu_q[b], t_w, veh.dofs, veh.wheels, True)
+        w[b] = veh.m * at_wheels[b] + veh.c1 * at_wheels[B + b] - t_w
+        if s.e != 0.0:
+            w[b] += 2.0 * s.V * veh.m * slopes[b]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d):
-    """(q, A, d) = S^-1 [f_q; b_A + Phi w; b_d + R w] by StructuredStepper's elimination:
+def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
+    """(q, A, d) = S^-1 [f_q; b_A + Phi w; b_d + R w] by StructuredStepper's elimination, for B right-hand
+    sides at once (rows: f_q, q (B, nq), w, b_d, d, force (B, W), b_A, A (B, N)), with c = Lambda^-1 b_A and
+    the Gram matrices G_k of _operator (so that Phi^(k)T L_b = Phi^(k)T c + G_k P_k):
 
-        y = S_qq^-1 f_q,  P_k = w + Gq^T y,  L_b = Lambda^-1 (b_A + Phi P_k)
-        (I + Y Lambda^-1 Phi + Xd R) z = Y L_b + Xd (R P_k + b_d)
-        A = L_b - Lambda^-1 Phi z,  d = R (P_k - z) + b_d,  q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d"""
-    nq, N = f_q.size, b_A.size
+        y = S_qq^-1 f_q,  P_k = w + Gq^T y,  L_b = c + Lambda^-1 Phi P_k
+        (I + Y Lambda^-1 Phi + Xd R) z = Y L_b + Xd (R P_k + b_d),  P = P_k - z
+        A = c + Lambda^-1 Phi P,  d = R P + b_d,  q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d
+
+    and the wheel forces P into ``force`` (Lambda A = b_A + Phi P: the force that loads the modes)."""
+    B, nq = f_q.shape
+    W = w.shape[1]
     full = s.e != 0.0
-    y, P_k = np.empty(nq), np.empty(w.size)
-    _block_dot(veh.Sinv, f_q, y, veh.dofs, veh.dofs, False)
-    _block_dot(veh.Gq, y, P_k, veh.dofs, veh.wheels, True)
+    y, P_k, t_w, t_q = np.empty((B, nq)), np.empty((B, W)), np.empty(W), np.empty(nq)
+    for b in range(B):
+        _block_dot(veh.Sinv, f_q[b], y[b], veh.dofs, veh.dofs, False)
+        _block_dot(veh.Gq, y[b], P_k[b], veh.dofs, veh.wheels, True)
     P_k += w
-    L_b, Phi_Lb = np.empty(N), np.zeros(w.size)
-    for n in range(N):  # L_b and Phi^T L_b in one pass over the modes
-        t = b_A[n]
-        for k in range(P_k.size):
-            t += wk.Phi[n, k] * P_k[k]
-        t *= trk.inv_lam[n]
-        L_b[n] = t
-        for k in range(P_k.size):
-            Phi_Lb[k] += wk.Phi[n, k] * t
-    z = np.dot(veh.X, Phi_Lb)
+    c = b_A * trk.inv_lam
+    Pc = np.dot(c, wk.Phi)
+    z = np.dot(Pc + np.dot(P_k, wk.gram[0].T), veh.X.T)
     if full:
-        z += np.dot(veh.X2, np.dot(L_b, wk.dPhi)) + s.V * s.V * veh.m * np.dot(L_b, wk.ddPhi)
+        P1c, P2c = np.dot(c, wk.dPhi), np.dot(c, wk.ddPhi)
+        z += np.dot(P1c + np.dot(P_k, wk.gram[1].T), veh.X2.T)
+        z += (s.V * s.V * veh.m) * (P2c + np.dot(P_k, wk.gram[2].T))
     if s.correction:
-        z += np.dot(veh.Xd, np.dot(wk.R, P_k) + b_d)
-    _lu_solve(wk.system, wk.pivots, z)
-    at_wheels = np.zeros(z.size)
-    for n in range(N):  # A and Phi^T A in one pass
-        t = L_b[n]
-        for k in range(z.size):
-            t -= wk.LPhi[n, k] * z[k]
-        A[n] = t
-        for k in range(z.size):
-            at_wheels[k] += wk.Phi[n, k] * t
-    _block_dot(veh.Z, at_wheels, q, veh.dofs, veh.wheels, False)
-    q += y
-    t_q = np.empty(nq)
+        z += np.dot(np.dot(P_k, wk.R) + b_d, veh.Xd.T)  # R symmetric
+    for b in range(B):
+        _lu_solve(wk.system, wk.pivots, z[b])
+    force[:] = P_k - z
+    A[:] = c + np.dot(force, wk.LPhi.T)
+    at_wheels = Pc + np.dot(force, wk.gram[0].T)
     if s.correction:
-        d[:] = np.dot(wk.R, P_k - z) + b_d
-        _block_dot(veh.Zk, d, t_q, veh.dofs, veh.wheels, False)
-        q += t_q
+        d[:] = np.dot(force, wk.R) + b_d
     else:
         d[:] = 0.0
     if full:
-        _block_dot(veh.Zc, np.dot(A, wk.dPhi), t_q, veh.dofs, veh.wheels, False)
-        q += s.e * s.V * t_q
+        slopes = P1c + np.dot(force, wk.gram[1].T)
+    for b in range(B):
+        _block_dot(veh.Z, at_wheels[b], q[b], veh.dofs, veh.wheels, False)
+        q[b] += y[b]
+        if s.correction:
+            _block_dot(veh.Zk, d[b], t_q, veh.dofs, veh.wheels, False)
+            q[b] += t_q
+        if full:
+            _block_dot(veh.Zc, slopes[b], t_q, veh.dofs, veh.wheels, False)
+            q[b] += s.e * s.V * t_q
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _step(x, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
+    """One compatibility step from the state (u, v, a) (1-d) to the wheel positions x: _operator (the shapes'
+    third derivative with ``third``), _rhs with the state-free loads (f_q += Kc r + V Cc r',
+    w += P_s - k1 r - V c1 r' - V^2 m r'') and _solve; the new [q; A; d] into ``new``, the wheel forces into P.
+    Returns whether the solution is finite."""
+    N, W, n = trk.Lam.size, x.size, u.size
+    f_q, w, b_A, b_d = np.empty((1, nq)), np.empty((1, W)), np.empty((1, N)), np.zeros((1, W))
+    q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
+    _operator(x, veh, trk, s, wk, third)
+    _rhs(veh, trk, s, wk, u.reshape((1, n)), v.reshape((1, n)), a.reshape((1, n)), nq, f_q, w, b_A)
+    f_q[0] += load_q
+    w[0] += load_w
+    _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, P.reshape((1, W)))
+    new[:nq], new[nq:nq + N], new[nq + N:] = q[0], A[0], d[0]
+    return np.isfinite(np.sum(q) + np.sum(A))  # a sum of finite numbers is finite unless it overflows
 
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar):
     """The transpose of _solve: (f_bar, bA_bar, bd_bar) = S^-T [q_bar; A_bar; d_bar], and w_bar =
     Phi^T bA_bar + R bd_bar (the adjoint of the wheel-force slot). _solve's lines in reverse order."""
-    nq, N, W = q_bar.size, A_bar.size, d_bar.size
+    nq, W = q_bar.size, d_bar.size
     full = s.e != 0.0
-    y_bar = q_bar.copy()
-    A_t, d_t, t_w = A_bar.copy(), d_bar.copy(), np.empty(W)
-    _block_dot(veh.Z, q_bar, t_w, veh.dofs, veh.wheels, True)  # q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d
-    A_t += np.dot(wk.Phi, t_w)
+    t_w, t_q = np.empty(W), np.empty(nq)
+    at_bar = np.empty(W)  # q = y + Z (Phi^T c + G0 P) + Zk d + e V Zc (Phi'^T c + G1 P)
+    _block_dot(veh.Z, q_bar, at_bar, veh.dofs, veh.wheels, True)
+    c_bar = A_bar + np.dot(wk.Phi, at_bar)
+    force_bar = np.dot(at_bar, wk.gram[0]) + np.dot(A_bar, wk.LPhi)  # A = c + Lambda^-1 Phi P
+    bd_bar[:] = 0.0
+    if s.correction:  # d = R P + b_d
+        _block_dot(veh.Zk, q_bar, t_w, veh.dofs, veh.wheels, True)
+        bd_bar[:] = d_bar + t_w
+        force_bar += np.dot(wk.R, bd_bar)
     if full:
         _block_dot(veh.Zc, q_bar, t_w, veh.dofs, veh.wheels, True)
-        A_t += s.e * s.V * np.dot(wk.dPhi, t_w)
-    Pk_bar, z_bar = np.zeros(W), np.zeros(W)
-    bd_bar[:] = 0.0
-    if s.correction:  # d = R (P_k - z) + b_d
-        _block_dot(veh.Zk, q_bar, t_w, veh.dofs, veh.wheels, True)
-        d_t += t_w
-        bd_bar[:] = d_t
-        Pk_bar += np.dot(wk.R, d_t)
-        z_bar -= np.dot(wk.R, d_t)
-    z_bar -= np.dot(A_t, wk.LPhi)  # A = L_b - Lambda^-1 Phi z
+        at1_bar = s.e * s.V * t_w
+        c_bar += np.dot(wk.dPhi, at1_bar)
+        force_bar += np.dot(at1_bar, wk.gram[1])
+    z_bar = -force_bar  # P = P_k - z
+    Pk_bar = force_bar.copy()
     _lu_solve_transposed(wk.system, wk.pivots, z_bar)  # z = M_z^-1 rhs
-    Lb_bar = A_t + np.dot(wk.Phi, np.dot(veh.X.T, z_bar))  # rhs = Y L_b + Xd (R P_k + b_d)
+    t_w = np.dot(veh.X.T, z_bar)  # rhs = X (Phi^T c + G0 P_k) + X2 (...) + V^2 m (...) + Xd (R P_k + b_d)
+    c_bar += np.dot(wk.Phi, t_w)
+    Pk_bar += np.dot(t_w, wk.gram[0])
     if full:
-        Lb_bar += np.dot(wk.dPhi, np.dot(veh.X2.T, z_bar)) + np.dot(wk.ddPhi, s.V * s.V * veh.m * z_bar)
+        t_w = np.dot(veh.X2.T, z_bar)
+        c_bar += np.dot(wk.dPhi, t_w)
+        Pk_bar += np.dot(t_w, wk.gram[1])
+        t_w = s.V * s.V * veh.m * z_bar
+        c_bar += np.dot(wk.ddPhi, t_w)
+        Pk_bar += np.dot(t_w, wk.gram[2])
     if s.correction:
         t_w = np.dot(veh.Xd.T, z_bar)
         Pk_bar += np.dot(wk.R, t_w)
         bd_bar += t_w
-    for n in range(N):  # L_b = Lambda^-1 (b_A + Phi P_k)
-        bA_bar[n] = Lb_bar[n] * trk.inv_lam[n]
-    Pk_bar += np.dot(bA_bar, wk.Phi)
+    bA_bar[:] = c_bar * trk.inv_lam  # c = Lambda^-1 b_A
     w_bar[:] = Pk_bar  # P_k = w + Gq^T y
-    t_q = np.empty(nq)
+    y_bar = q_bar.copy()
     _block_dot(veh.Gq, Pk_bar, t_q, veh.dofs, veh.wheels, False)
     y_bar += t_q
     _block_dot(veh.Sinv, y_bar, f_bar, veh.dofs, veh.dofs, False)  # y = S_qq^-1 f_q (S_qq symmetric)
@@ -612,23 +647,15 @@ def _wheels(veh, s, wk, u, v, a, nq, r, dr, ddr, static, z, zd, zdd, P):
 
 @numba.njit(cache=True)
 def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u, out_acc, out_P, out_z):
-    """The steps of StructuredStepper.step, in place on u, v, a: per step _operator, _rhs with the loads
-    (f_q += Kc r + V Cc r', w += P_s - k1 r - V c1 r' - V^2 m r''), _solve and the Newmark update. Records the
-    steps ``rows``; returns the index of the first step whose state is not finite, -1 for none."""
+    """The steps of StructuredStepper.step, in place on u, v, a: per step _step and the Newmark update. Records
+    the steps ``rows``; returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
-    f_q, w, b_A, b_d = np.empty(nq), np.empty(W), np.empty(N), np.zeros(W)
-    q, A, d, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(u.size)
+    new = np.empty(u.size)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     row = 0
     for i in range(times.size):
-        _operator(veh.x0 + s.V * times[i], veh, trk, s, wk, False)
-        _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
-        f_q += load_q[i]
-        w += load_w[i]
-        _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
-        if not np.isfinite(np.sum(q) + np.sum(A)):  # a sum of finite numbers is finite unless it overflows
+        if not _step(veh.x0 + s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
             return i
-        new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
         _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
             _wheels(veh, s, wk, u, v, a, nq, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)

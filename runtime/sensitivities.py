@@ -473,6 +473,17 @@ def directions(sc, coupling, params: list[Parameter]):
         elif p.kind == "contact":  # G itself, or G = 4.57e-8 R^-0.149 (runtime.contact.zhai_constant)
             d["dG"][j] = 1.0 if rest == "hertz_constant" else -0.149 * sc.contact.constant / p.value
     moving = bool(np.any(d["dx0"]) or np.any(d["dV"]))
+    d["minus_slopes"], d["dT_minus"] = np.zeros((W, W)), np.zeros((P, W, W))
+    if beam and sc.correction:  # the residual at the wheels' distances s = x_i - x_j: constant as they move together
+        from runtime.compiled import hermite_table
+
+        h, values, slopes = track.residual_table
+        for i, j in np.ndindex(W, W):
+            s = tr.x0[i] - tr.x0[j]
+            d["minus_slopes"][i, j] = np.sign(s) * hermite_table(abs(s), h, values, slopes, True)
+            for k in np.nonzero(d["table"])[0]:
+                d["dT_minus"][k, i, j] = hermite_table(abs(s), h, d["dT"][k, 0], d["dT"][k, 1], False)
+    d["modal"] = np.any(d["dw2"] != 0, axis=1) | np.any(d["dD"] != 0, axis=1)
     f = lambda x: np.ascontiguousarray(x)  # noqa: E731
     return Directions(**{k: f(v) for k, v in d.items()}, moving=moving, shapes=moving or bool(np.any(d["shape"])),
                       slopes=moving or bool(np.any(d["rho"])))

@@ -42,17 +42,20 @@ import numpy as np
 
 from runtime.compiled import (_FAST, SINE, _block_dot, _eliminate_hertz, _finish_hertz, _lu_factor, _lu_solve,
                               _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs, _rhs_T,
-                              _rhs_hertz, _solve, _solve_T, _step_hertz, _wheels, hermite_table)
+                              _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_table)
 
 # The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
 # (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma,
 # the modal d(omega^2) and dD (P, N), the beam residual's tangent tables (P, 2, nodes) with their
-# node-scaling coefficient rho (P,), the Hertz constant dG (P,); ``vehicle`` and ``table`` flag the
-# parameters whose vehicle matrices or residual table move; ``moving`` whether any moves the wheels,
+# node-scaling coefficient rho (P,), the Hertz constant dG (P,); for the beam's residual the constants of the
+# wheels' distances s = x_i - x_j (the wheels move together), sign(s) T'(|s|) (W, W) and dT(|s|) (P, W, W);
+# ``vehicle``, ``modal`` and ``table`` flag the parameters whose vehicle matrices, modal frequencies or damping,
+# or residual table move; ``moving`` whether any moves the wheels,
 # ``shapes`` whether any changes the shapes at the wheels (then the products with the shapes' x-derivatives
 # up to the third are needed), ``slopes`` whether the residual's x-derivatives are (a moving wheel, the length).
 Directions = namedtuple("Directions", ["dM", "dC", "dK", "dKc", "dCc", "dm", "dk1", "dc1", "dPs", "dx0", "dV", "shape",
-                                       "dw2", "dD", "dT", "rho", "dG", "vehicle", "table", "moving", "shapes", "slopes"])
+                                       "dw2", "dD", "dT", "rho", "dG", "minus_slopes", "dT_minus", "vehicle", "modal",
+                                       "table", "moving", "shapes", "slopes"])
 # The rail probes: positions, Phi(x_p) (N, np), its parameter derivatives (P, N, np), and their Hermite
 # elements and bases for the FE track's residual.
 Probes = namedtuple("Probes", ["x", "Phi", "dPhi", "element", "basis"])
@@ -71,21 +74,47 @@ def _products(wk, u, v, a, nq, out):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_slopes(x, trk, wk, out_plus, out_minus):
-    """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j),
-    out_minus[i, j] = dT/ds at s = x_i - x_j (T even); Hermite track: out_plus[i, j] = h_i'^T G h_j."""
+def _hermite_weights(s, h, top, out):
+    """The node k and the weights of hermite_table's interpolant at s >= 0, which it returns: with v, t the
+    table's values and slopes, T(s) = out[0] v_k + out[1] t_k + out[2] v_k+1 + out[3] t_k+1, T'(s) likewise
+    with out[4:8]."""
+    u = s / h
+    k = min(int(u), top)
+    t = u - k
+    t2 = t * t
+    t3 = t2 * t
+    out[0], out[1], out[2], out[3] = 2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * h, 3 * t2 - 2 * t3, (t3 - t2) * h
+    out[4], out[5], out[6], out[7] = (6 * t2 - 6 * t) / h, 3 * t2 - 4 * t + 1, (6 * t - 6 * t2) / h, 3 * t2 - 2 * t
+    return k
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
+    """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j)
+    (symmetric), out_minus[i, j] = dT/ds at s = x_i - x_j (T even: antisymmetric; constant as the wheels move
+    together, dirs.minus_slopes), and the Hermite weights of x_i + x_j (plus_k, plus_w; k = -1 for a wheel off
+    the section) for the tables' tangents; Hermite track: out_plus[i, j] = h_i'^T G h_j."""
     W = x.size
     length = trk.params[1]
+    if trk.kind == SINE:
+        h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
+        top = values.size - 2
+        for i in range(W):
+            for j in range(i, W):
+                plus, minus, k = 0.0, 0.0, -1
+                if 0.0 <= x[i] <= length and 0.0 <= x[j] <= length:
+                    w = plus_w[i, j]
+                    k = _hermite_weights(x[i] + x[j], h, top, w)
+                    plus = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
+                    minus = dirs.minus_slopes[i, j]
+                plus_k[i, j] = k
+                out_plus[i, j], out_plus[j, i] = plus, plus
+                out_minus[i, j], out_minus[j, i] = minus, -minus
+        return
     for i in range(W):
         for j in range(W):
-            plus, minus = 0.0, 0.0
-            if trk.kind == SINE:
-                if 0.0 <= x[i] <= length and 0.0 <= x[j] <= length:
-                    h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
-                    plus = hermite_table(x[i] + x[j], h, values, slopes, True)
-                    s = x[i] - x[j]
-                    minus = np.sign(s) * hermite_table(abs(s), h, values, slopes, True)
-            elif wk.element[i] >= 0 and wk.element[j] >= 0:
+            plus = 0.0
+            if wk.element[i] >= 0 and wk.element[j] >= 0:
                 p, q = 2 * wk.element[i], 2 * wk.element[j]
                 for c in range(4):
                     t = 0.0
@@ -93,29 +122,36 @@ def _residual_slopes(x, trk, wk, out_plus, out_minus):
                         t += trk.residual[p + c, q + b] * wk.basis[j, b]
                     plus += wk.basis[i, 4 + c] * t
             out_plus[i, j] = plus
-            out_minus[i, j] = minus
+            out_minus[i, j] = 0.0
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, dR):
-    """dR[i, k] of direction j: the wheels moved by dx and the beam's table by its tangent."""
+def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR):
+    """dR[i, k] of direction j (symmetric): the wheels moved by dx and the beam's table by its tangent."""
     W = x.size
-    length = trk.params[1]
     rho = dirs.rho[j]
     for i in range(W):
-        for k in range(W):
+        for k in range(i, W):
             value = 0.0
             if trk.kind == SINE:
-                if 0.0 <= x[i] <= length and 0.0 <= x[k] <= length:
+                n = plus_k[i, k]
+                if n >= 0:
                     plus, minus = x[i] + x[k], x[i] - x[k]
                     value = (dx[i] - dx[k] + rho * minus) * slopes_minus[i, k] - (dx[i] + dx[k] + rho * plus) * slopes_plus[i, k]
                     if dirs.table[j]:
-                        h = trk.params[2]
-                        value += (hermite_table(abs(minus), h, dirs.dT[j, 0], dirs.dT[j, 1], False)
-                                  - hermite_table(plus, h, dirs.dT[j, 0], dirs.dT[j, 1], False))
+                        w, values, slopes = plus_w[i, k], dirs.dT[j, 0], dirs.dT[j, 1]
+                        value += dirs.dT_minus[j, i, k] - (w[0] * values[n] + w[1] * slopes[n] + w[2] * values[n + 1]
+                                                           + w[3] * slopes[n + 1])
             else:
                 value = dx[i] * slopes_plus[i, k] + dx[k] * slopes_plus[k, i]
             dR[i, k] = value
+            dR[k, i] = value
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _moves(dirs, j):
+    """Whether direction j moves the wheels or scales the residual's nodes (then R's slopes enter dR)."""
+    return dirs.dV[j] != 0.0 or dirs.rho[j] != 0.0 or np.any(dirs.dx0[j] != 0.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -157,33 +193,59 @@ def _probe_residual(x, trk, wk, probes, dx, rho, table_j, dT, R_p, dR_p, derivat
 # --- the pseudo-loads ------------------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, r3, prod, slopes_plus,
-            slopes_minus, L_q, L_w, L_A, L_d, dR):
+def _loaded_modes(x, wk, P, shapes, loaded):
+    """What the directions' modal loads dPhi P share: loaded = (Phi P, Phi' P, Phi' (x P))."""
+    loaded[0] = np.dot(wk.Phi, P)
+    if shapes:
+        loaded[1] = np.dot(wk.dPhi, P)
+        loaded[2] = np.dot(wk.dPhi, x * P)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A):
+    """L_A += dPhi P = alpha Phi P + Phi' ((dx0 + t dV + gamma x) P), from the shared ``loaded``."""
+    if alpha != 0.0:
+        L_A += alpha * loaded[0]
+    if dirs.dV[j] != 0.0:
+        L_A += t * dirs.dV[j] * loaded[1]
+    if gamma != 0.0:
+        L_A += gamma * loaded[2]
+    if np.any(dirs.dx0[j] != 0.0):
+        L_A += np.dot(wk.dPhi, dirs.dx0[j] * P)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, r3, prod, loaded, slopes_plus,
+            slopes_minus, plus_k, plus_w, L_q, L_w, L_A, L_d, dR):
     """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
     in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP. dR is filled when the residual moves."""
     N, W = trk.Lam.size, x.size
     V, e, dV = s.V, s.e, dirs.dV[j]
     alpha, beta, gamma = dirs.shape[j, 0], dirs.shape[j, 1], dirs.shape[j, 2]
     dx = dirs.dx0[j] + t * dV
-    sc = dx + gamma * x
-    c0, c1, c2 = alpha, alpha + beta, alpha + 2 * beta
-    dPA = c0 * prod[0] + sc * prod[1]
-    dPV = c0 * prod[4] + sc * prod[5]
-    dPAA = c0 * prod[7] + sc * prod[8]
-    ddPA = c1 * prod[1] + sc * prod[2]
-    ddPV = c1 * prod[5] + sc * prod[6]
-    dddPA = c2 * prod[2] + sc * prod[3]
-    dz = dPA + r1 * dx
-    dzd = dPV + dV * r1 + V * r2 * dx
-    dzdd = dPAA + 2 * V * dV * r2 + V * V * r3 * dx
-    if e != 0.0:
-        dzd += e * (dV * prod[1] + V * ddPA)
-        dzdd += e * (2 * dV * prod[5] + 2 * V * ddPV + 2 * V * dV * prod[2] + V * V * dddPA)
+    moves = _moves(dirs, j)
     t_w, t_q = np.empty(W), np.empty(nq)
-    L_w[:] = -(veh.k1 * dz + veh.c1 * dzd + veh.m * dzdd)
-    _block_dot(veh.Kc, dz, L_q, veh.dofs, veh.wheels, False)
-    _block_dot(veh.Cc, dzd, t_q, veh.dofs, veh.wheels, False)
-    L_q += t_q
+    L_q[:] = 0.0
+    L_w[:] = 0.0
+    if moves or alpha != 0.0 or beta != 0.0 or gamma != 0.0:  # the wheels' kinematics move
+        sc = dx + gamma * x
+        c0, c1, c2 = alpha, alpha + beta, alpha + 2 * beta
+        dPA = c0 * prod[0] + sc * prod[1]
+        dPV = c0 * prod[4] + sc * prod[5]
+        dPAA = c0 * prod[7] + sc * prod[8]
+        ddPA = c1 * prod[1] + sc * prod[2]
+        ddPV = c1 * prod[5] + sc * prod[6]
+        dddPA = c2 * prod[2] + sc * prod[3]
+        dz = dPA + r1 * dx
+        dzd = dPV + dV * r1 + V * r2 * dx
+        dzdd = dPAA + 2 * V * dV * r2 + V * V * r3 * dx
+        if e != 0.0:
+            dzd += e * (dV * prod[1] + V * ddPA)
+            dzdd += e * (2 * dV * prod[5] + 2 * V * ddPV + 2 * V * dV * prod[2] + V * V * dddPA)
+        L_w[:] = -(veh.k1 * dz + veh.c1 * dzd + veh.m * dzdd)
+        _block_dot(veh.Kc, dz, L_q, veh.dofs, veh.wheels, False)
+        _block_dot(veh.Cc, dzd, t_q, veh.dofs, veh.wheels, False)
+        L_q += t_q
     if dirs.vehicle[j]:
         L_w += dirs.dPs[j] - dirs.dk1[j] * z - dirs.dc1[j] * zd - dirs.dm[j] * zdd
         _block_dot(dirs.dKc[j], u[:nq], t_w, veh.dofs, veh.wheels, True)
@@ -200,12 +262,14 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
         L_q += t_q
         _block_dot(dirs.dCc[j], zd, t_q, veh.dofs, veh.wheels, False)
         L_q += t_q
-    for n in range(N):
-        L_A[n] = -(dirs.dD[j, n] * v[nq + n] + dirs.dw2[j, n] * u[nq + n])
-    L_A += c0 * np.dot(wk.Phi, P) + np.dot(wk.dPhi, sc * P)
+    L_A[:] = 0.0
+    if dirs.modal[j]:
+        for n in range(N):
+            L_A[n] = -(dirs.dD[j, n] * v[nq + n] + dirs.dw2[j, n] * u[nq + n])
+    _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     L_d[:] = 0.0
-    if s.correction and (dirs.slopes or dirs.table[j]):
-        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, dR)
+    if s.correction and (moves or dirs.table[j]):
+        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
         L_d[:] = np.dot(dR, P)
 
 
@@ -271,13 +335,15 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
         _products(wk, u, v, a, nq, prod)
     else:
         prod[0] = np.dot(u[nq:nq + N], wk.Phi)
-    if s.correction and dirs.slopes:
-        _residual_slopes(x, trk, wk, slopes_plus, slopes_minus)
-    dR = np.empty((W, W))
+    plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
+    if s.correction and (dirs.slopes or np.any(dirs.table)):
+        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
+    dR, loaded = np.empty((W, W)), np.empty((3, N))
+    _loaded_modes(x, wk, P, dirs.shapes, loaded)
     for j in range(loads.shape[0]):
         L = loads[j]
-        _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, slopes_plus,
-                slopes_minus, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
+        _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, loaded, slopes_plus,
+                slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
     R_p[:] = 0.0
     if s.correction:
         _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, dirs.dT[0], R_p, R_p, False)
@@ -285,14 +351,10 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, dv, da, nq, P, L_w, R_p, dy):
-    """dy of direction j at a state: its tangent (du, dv, da) and the direct terms (L_w the direct dP)."""
-    W = veh.x0.size
+def _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, da, nq, P, dP, R_p, dy):
+    """dy of direction j at a state: its tangent (du, da), dP the tangent of the wheel forces, and the direct
+    terms."""
     x = veh.x0 + s.V * t
-    zero = np.zeros(W)
-    tz, tzd, tzdd, dP = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
-    _wheels(veh, s, wk, du, dv, da, nq, zero, zero, zero, zero, tz, tzd, tzdd, dP)
-    dP += L_w
     dR_p = np.zeros(R_p.shape)
     if s.correction:
         _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j], dirs.dT[j],
@@ -311,9 +373,11 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
     R_p = np.zeros((probes.x.size, W))
     _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
               slopes_plus, slopes_minus, loads, R_p, y)
-    for j in range(du.shape[0]):
-        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], dv[j], da[j], nq, P,
-                        loads[j, nq:nq + W], R_p, dY[j])
+    zero, dP = np.zeros(W), np.empty(W)
+    for j in range(du.shape[0]):  # dP: the tangent's wheel forces (compiled._wheels, linear) and the direct dP
+        _wheels(veh, s, wk, du[j], dv[j], da[j], nq, zero, zero, zero, zero, z, zd, zdd, dP)
+        dP += loads[j, nq:nq + W]
+        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP, R_p, dY[j])
 
 
 @numba.njit(cache=True)
@@ -323,21 +387,14 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
     Returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
     u, v, a = state[0], state[1], state[2]
-    f_q, w, b_A, b_d = np.empty(nq), np.empty(W), np.empty(N), np.zeros(W)
-    q, A, d, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(u.size)
+    new = np.empty(u.size)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     R_p = np.zeros((probes.x.size, W))
     row = 0
     for i in range(times.size):
         x = veh.x0 + s.V * times[i]
-        _operator(x, veh, trk, s, wk, False)
-        _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
-        f_q += load_q[i]
-        w += load_w[i]
-        _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
-        if not np.isfinite(np.sum(q) + np.sum(A)):
+        if not _step(x, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
             return i
-        new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
         _newmark_update(u, v, a, new, nq + N, s)
         if states.shape[0] == times.size:
             states[i, 0], states[i, 1], states[i, 2] = u, v, a
@@ -358,8 +415,8 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     Returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
     Pn = du.shape[0]
-    f_q, w, b_A, b_d = np.empty(nq), np.empty(W), np.empty(N), np.zeros(W)
-    q, A, d, new = np.empty(nq), np.empty(N), np.empty(W), np.empty(u.size)
+    f_q, w, b_A, b_d = np.empty((Pn, nq)), np.empty((Pn, W)), np.empty((Pn, N)), np.empty((Pn, W))
+    q, A, d, dP, new = np.empty((Pn, nq)), np.empty((Pn, N)), np.empty((Pn, W)), np.empty((Pn, W)), np.empty(u.size)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
@@ -368,33 +425,26 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     row = 0
     for i in range(times.size):
         t = times[i]
-        _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
-        _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
-        f_q += load_q[i]
-        w += load_w[i]
-        b_d[:] = 0.0
-        _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
-        if not np.isfinite(np.sum(q) + np.sum(A)):
+        if not _step(veh.x0 + s.V * t, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], dirs.shapes, new, P):
             return i
-        new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
         _newmark_update(u, v, a, new, nq + N, s)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, y)
         recorded = row < rows.size and rows[row] == i
         if recorded:
             square += window[row] * y * y
+        if Pn:  # every direction's step at once, with the same operator
+            _rhs(veh, trk, s, wk, du, dv, da, nq, f_q, w, b_A)
+            f_q += loads[:, :nq]
+            w += loads[:, nq:nq + W]
+            b_A += loads[:, nq + W:nq + W + N]
+            b_d[:] = loads[:, nq + W + N:]
+            _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, dP)
         for j in range(Pn):
-            L = loads[j]
-            _rhs(veh, trk, s, wk, du[j], dv[j], da[j], nq, f_q, w, b_A)
-            f_q += L[:nq]
-            w += L[nq:nq + W]
-            b_A += L[nq + W:nq + W + N]
-            _solve(veh, trk, s, wk, f_q, w, b_A, L[nq + W + N:], q, A, d)
-            new[:nq], new[nq:nq + N], new[nq + N:] = q, A, d
+            new[:nq], new[nq:nq + N], new[nq + N:] = q[j], A[j], d[j]
             _newmark_update(du[j], dv[j], da[j], new, nq + N, s)
             if recorded:
-                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], dv[j], da[j], nq, P,
-                                L[nq:nq + W], R_p, dy)
+                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP[j], R_p, dy)
                 cross[:, j] += window[row] * y * dy
         if recorded:
             row += 1
@@ -491,8 +541,8 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
 # p_G = dP/dp at fixed delta (the Hertz constant's); the tangent of the contact force is dP = D ddelta + p_G.
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, slopes_plus, slopes_minus,
-                  L_q, L_z, L_A, L_d, p_G, dR):
+def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
+                  slopes_minus, plus_k, plus_w, L_q, L_z, L_A, L_d, p_G, dR):
     """The pseudo-load -dR/dp of direction j with Hertz contact at the state (u, v, a) of time t, R the rows
     of runtime.coupling's Hertz system: with P = 2 (delta/G)^(3/2) and delta_s = G (P_s/2)^(2/3),
 
@@ -528,13 +578,13 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
         L_q += t_q
         _block_dot(dirs.dCc[j], zd, t_q, veh.dofs, veh.wheels, False)
         L_q += t_q
-    for m in range(N):
-        L_A[m] = -(dirs.dD[j, m] * v[nq + m] + dirs.dw2[j, m] * u[nq + m])
-    L_A += alpha * np.dot(wk.Phi, P)
-    if dirs.shapes:
-        L_A += np.dot(wk.dPhi, sc * P)
-    if s.correction and (dirs.slopes or dirs.table[j]):
-        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, dR)
+    L_A[:] = 0.0
+    if dirs.modal[j]:
+        for m in range(N):
+            L_A[m] = -(dirs.dD[j, m] * v[nq + m] + dirs.dw2[j, m] * u[nq + m])
+    _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
+    if s.correction and (_moves(dirs, j) or dirs.table[j]):
+        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
         L_d -= np.dot(dR, P)
 
 
@@ -555,13 +605,15 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
     prod[0] = np.dot(A, wk.Phi)
     if dirs.shapes:
         prod[1] = np.dot(A, wk.dPhi)
-    if s.correction and dirs.slopes:
-        _residual_slopes(x, trk, wk, slopes_plus, slopes_minus)
-    dR = np.empty((W, W))
+    plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
+    if s.correction and (dirs.slopes or np.any(dirs.table)):
+        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
+    dR, loaded = np.empty((W, W)), np.empty((3, N))
+    _loaded_modes(x, wk, P, dirs.shapes, loaded)
     for j in range(loads.shape[0]):
         L = loads[j]
-        _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, slopes_plus,
-                      slopes_minus, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
+        _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
+                      slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
     R_p[:] = 0.0
     if s.correction:
         _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, dirs.dT[0], R_p, R_p, False)
@@ -649,19 +701,6 @@ def _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, u_bar, v_b
     _rhs_hertz_T(veh, trk, s, fq_bar, fz_bar, bA_bar, nq, u_bar, v_bar, a_bar)
 
 
-@numba.njit(cache=True, fastmath=_FAST)
-def _signal_tangent_hertz(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, da, nq, P, D, p_G, R_p, dy):
-    """dy of direction j at a state with Hertz contact: dP = D ddelta + p_G."""
-    N, W = trk.Lam.size, veh.x0.size
-    x = veh.x0 + s.V * t
-    dP = D * du[nq + N + W:] + p_G
-    dR_p = np.zeros(R_p.shape)
-    if s.correction:
-        _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j], dirs.dT[j],
-                        np.empty(R_p.shape), dR_p, True)
-    _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy)
-
-
 @numba.njit(cache=True)
 def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes, carbody, delta_s, hertz, loads, D,
                   y, dY):
@@ -675,8 +714,8 @@ def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes,
                     slopes_plus, slopes_minus, loads, R_p, y)
     n = nq + trk.Lam.size + W
     for j in range(du.shape[0]):
-        _signal_tangent_hertz(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, D,
-                              loads[j, n + W:], R_p, dY[j])
+        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P,
+                        D * du[j, n:] + loads[j, n + W:], R_p, dY[j])
 
 
 @numba.njit(cache=True)
@@ -742,9 +781,9 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
         for j in range(Pn):
             _tangent_hertz(veh, trk, s, wk, nq, du[j], dv[j], da[j], loads[j], D, lu, pivots, new)
             _newmark_update(du[j], dv[j], da[j], new, n, s)
-            if recorded:
-                _signal_tangent_hertz(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, D,
-                                      loads[j, n + W:], R_p, dy)
+            if recorded:  # the wheel forces' tangent: dP = D ddelta + p_G
+                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P,
+                                D * du[j, n:] + loads[j, n + W:], R_p, dy)
                 cross[:, j] += window[row] * y * dy
         if recorded:
             row += 1

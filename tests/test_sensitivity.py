@@ -79,16 +79,16 @@ def flat(result, part, name=None):
     return np.concatenate([result[part][o] if name is None else result[part][o][name] for o in OUTPUTS])
 
 
-STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3,
+STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3, "track.mass_per_length": 1e-3,
          "contact.hertz_constant": 1e-3}  # relative; others 1e-4
 
 
 def check_against_differences(sc, result, names):
     """Where an elasticity matters (|e| > 0.01) the relative error is under 1e-5; everywhere the error of
     the elasticity is under 1e-6. The relative steps keep the differences' own error (h^4 truncation,
-    rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track stiffnesses and the Hertz constant, on which the states depend so
-    weakly that rounding would dominate a smaller step; a larger step in an offset or the speed would move
-    a wheel's entry into the window across a sample."""
+    rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track's stiffnesses and mass and the Hertz
+    constant, on which some outputs depend so weakly that rounding would dominate a smaller step; a larger
+    step in an offset or the speed would move a wheel's entry into the window across a sample."""
     J = flat(result, "value")
     for name in names:
         p = S.resolve(sc, [name], OUTPUTS)[0][0]
@@ -161,8 +161,9 @@ def test_the_transposed_pieces_of_the_step_are_the_transposes(formulation, corre
     f_q, w, b_A, b_d = rng.normal(size=nq), rng.normal(size=W), rng.normal(size=N), rng.normal(size=W)
     if not correction:
         b_d[:] = 0.0
-    q, A, d = np.empty(nq), np.empty(N), np.empty(W)
-    compiled._solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d)
+    q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
+    compiled._solve(veh, trk, s, wk, *(x[None] for x in (f_q, w, b_A, b_d)), q, A, d, np.empty((1, W)))
+    q, A, d = q[0], A[0], d[0]
     lq, lA, ld = rng.normal(size=nq), rng.normal(size=N), rng.normal(size=W)
     f_bar, w_bar, bA_bar, bd_bar = np.empty(nq), np.empty(W), np.empty(N), np.empty(W)
     compiled._solve_T(veh, trk, s, wk, lq, lA, ld, f_bar, w_bar, bA_bar, bd_bar)
@@ -170,7 +171,9 @@ def test_the_transposed_pieces_of_the_step_are_the_transposes(formulation, corre
     backward = f_q @ f_bar + w @ w_bar + b_A @ bA_bar + b_d @ bd_bar
     assert abs(forward - backward) <= 1e-11 * abs(forward)
     u, v, a = (rng.normal(size=c.size) for _ in range(3))
-    compiled._rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A)
+    f_q, w, b_A = f_q[None], w[None], b_A[None]
+    compiled._rhs(veh, trk, s, wk, u[None], v[None], a[None], nq, f_q, w, b_A)
+    f_q, w, b_A = f_q[0], w[0], b_A[0]
     mq, mw, mA = rng.normal(size=nq), rng.normal(size=W), rng.normal(size=N)
     ub, vb, ab = np.zeros(c.size), np.zeros(c.size), np.zeros(c.size)
     compiled._rhs_T(veh, trk, s, wk, mq, mw, mA, nq, ub, vb, ab)
