@@ -155,27 +155,24 @@ def _moves(dirs, j):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _probe_residual(x, trk, wk, probes, dx, rho, table_j, dT, R_p, dR_p, derivative):
-    """R_p[p, w] = R(x_p, x_w) at the rail probes and, with ``derivative``, its derivative for the wheels
-    moved by dx and the beam table's tangent dT (``table_j``) with node scaling rho."""
+def _probe_residual(x, trk, wk, probes, R_p, S_p):
+    """R_p[p, w] = R(x_p, x_w) at the rail probes and S_p[p, w] its slopes, shared by the directions: beam,
+    R = T(x_p - x_w) - T(x_p + x_w), S_p = (sign(x_p - x_w) T'(|x_p - x_w|), T'(x_p + x_w)); Hermite track,
+    S_p[p, w, 0] = dR/dx_w."""
     npr, W = R_p.shape
     length = trk.params[1]
     for p in range(npr):
         xp = probes.x[p]
         for w in range(W):
-            value, dvalue = 0.0, 0.0
+            value, minus_slope, plus_slope = 0.0, 0.0, 0.0
             if trk.kind == SINE:
                 if 0.0 <= x[w] <= length:
                     h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
                     minus, plus = xp - x[w], xp + x[w]
                     value = (hermite_table(abs(minus), h, values, slopes, False)
                              - hermite_table(plus, h, values, slopes, False))
-                    if derivative:
-                        dvalue = ((-dx[w] + rho * minus) * np.sign(minus) * hermite_table(abs(minus), h, values, slopes, True)
-                                  - (dx[w] + rho * plus) * hermite_table(plus, h, values, slopes, True))
-                        if table_j:
-                            dvalue += (hermite_table(abs(minus), h, dT[0], dT[1], False)
-                                       - hermite_table(plus, h, dT[0], dT[1], False))
+                    minus_slope = np.sign(minus) * hermite_table(abs(minus), h, values, slopes, True)
+                    plus_slope = hermite_table(plus, h, values, slopes, True)
             elif wk.element[w] >= 0 and probes.element[p] >= 0:
                 q, e = 2 * probes.element[p], 2 * wk.element[w]
                 for c in range(4):
@@ -184,10 +181,31 @@ def _probe_residual(x, trk, wk, probes, dx, rho, table_j, dT, R_p, dR_p, derivat
                         t += trk.residual[q + c, e + b] * wk.basis[w, b]
                         dt += trk.residual[q + c, e + b] * wk.basis[w, 4 + b]
                     value += probes.basis[p, c] * t
-                    dvalue += probes.basis[p, c] * dt * dx[w]
+                    minus_slope += probes.basis[p, c] * dt
             R_p[p, w] = value
-            if derivative:
-                dR_p[p, w] = dvalue
+            S_p[p, w, 0], S_p[p, w, 1] = minus_slope, plus_slope
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _probe_residual_derivative(x, dx, trk, probes, dirs, j, S_p, dR_p):
+    """dR_p of direction j: the wheels moved by dx, the beam's nodes scaled by rho and its table by dT."""
+    npr, W = dR_p.shape
+    length, rho = trk.params[1], dirs.rho[j]
+    for p in range(npr):
+        xp = probes.x[p]
+        for w in range(W):
+            if trk.kind == SINE:
+                value = 0.0
+                if 0.0 <= x[w] <= length:
+                    minus, plus = xp - x[w], xp + x[w]
+                    value = (-dx[w] + rho * minus) * S_p[p, w, 0] - (dx[w] + rho * plus) * S_p[p, w, 1]
+                    if dirs.table[j]:
+                        h = trk.params[2]
+                        value += (hermite_table(abs(minus), h, dirs.dT[j, 0], dirs.dT[j, 1], False)
+                                  - hermite_table(plus, h, dirs.dT[j, 0], dirs.dT[j, 1], False))
+                dR_p[p, w] = value
+            else:
+                dR_p[p, w] = S_p[p, w, 0] * dx[w]
 
 
 # --- the pseudo-loads ------------------------------------------------------------------------------
@@ -288,7 +306,8 @@ def _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy):
-    """dy of direction j: the tangent state's (du, da, dP the total force change) and the direct terms."""
+    """dy of direction j: the tangent state's (du, da, dP the total force change) and the direct terms (dR_p
+    None where the probes' residual does not move)."""
     nv, W = carbody.size, P.size
     N = probes.Phi.shape[0]
     for k in range(nv):
@@ -296,8 +315,12 @@ def _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP,
     for w in range(W):
         dy[nv + w] = -dP[w] / veh.Ps[w] + (P[w] * dirs.dPs[j, w] / veh.Ps[w] ** 2 if dirs.vehicle[j] else 0.0)
     if probes.x.size:
-        dy[nv + W:] = (np.dot(np.ascontiguousarray(du[nq:nq + N]), probes.Phi)
-                       + np.dot(np.ascontiguousarray(u[nq:nq + N]), probes.dPhi[j]) + np.dot(R_p, dP) + np.dot(dR_p, P))
+        rail = np.dot(du[nq:nq + N], probes.Phi) + np.dot(R_p, dP)
+        if dirs.shape[j, 0] != 0.0 or dirs.shape[j, 2] != 0.0:
+            rail += np.dot(u[nq:nq + N], probes.dPhi[j])
+        if dR_p is not None:
+            rail += np.dot(dR_p, P)
+        dy[nv + W:] = rail
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -324,7 +347,7 @@ def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
-              slopes_plus, slopes_minus, loads, R_p, y):
+              slopes_plus, slopes_minus, loads, R_p, S_p, y):
     """At a primal state whose operator wk is formed: its wheels (z, z', z'', P), the products and slopes
     the pseudo-loads need, the pseudo-loads of every direction (loads: L_q | L_w | L_A | L_d per row) and
     the signals y."""
@@ -346,20 +369,21 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
                 slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
     R_p[:] = 0.0
     if s.correction:
-        _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, dirs.dT[0], R_p, R_p, False)
+        _probe_residual(x, trk, wk, probes, R_p, S_p)
     _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, da, nq, P, dP, R_p, dy):
+def _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, da, nq, P, dP, R_p, S_p, dy):
     """dy of direction j at a state: its tangent (du, da), dP the tangent of the wheel forces, and the direct
     terms."""
-    x = veh.x0 + s.V * t
-    dR_p = np.zeros(R_p.shape)
-    if s.correction:
-        _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j], dirs.dT[j],
-                        np.empty(R_p.shape), dR_p, True)
-    _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy)
+    if s.correction and probes.x.size and (_moves(dirs, j) or dirs.table[j]):
+        x = veh.x0 + s.V * t
+        dR_p = np.empty(R_p.shape)
+        _probe_residual_derivative(x, dirs.dx0[j] + t * dirs.dV[j], trk, probes, dirs, j, S_p, dR_p)
+        _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy)
+    else:
+        _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, None, dy)
 
 
 @numba.njit(cache=True)
@@ -370,14 +394,14 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
     _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
-              slopes_plus, slopes_minus, loads, R_p, y)
+              slopes_plus, slopes_minus, loads, R_p, S_p, y)
     zero, dP = np.zeros(W), np.empty(W)
     for j in range(du.shape[0]):  # dP: the tangent's wheel forces (compiled._wheels, linear) and the direct dP
         _wheels(veh, s, wk, du[j], dv[j], da[j], nq, zero, zero, zero, zero, z, zd, zdd, dP)
         dP += loads[j, nq:nq + W]
-        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP, R_p, dY[j])
+        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP, R_p, S_p, dY[j])
 
 
 @numba.njit(cache=True)
@@ -389,7 +413,7 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
     u, v, a = state[0], state[1], state[2]
     new = np.empty(u.size)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
         x = veh.x0 + s.V * times[i]
@@ -401,7 +425,7 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
         if row < rows.size and rows[row] == i:
             _wheels(veh, s, wk, u, v, a, nq, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
             if s.correction:
-                _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, trk.residual, R_p, R_p, False)
+                _probe_residual(x, trk, wk, probes, R_p, S_p)
             _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, signals[row])
             row += 1
     return -1
@@ -421,7 +445,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
     y, dy = np.empty(square.size), np.empty(square.size)
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
         t = times[i]
@@ -429,7 +453,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
-                  prod, slopes_plus, slopes_minus, loads, R_p, y)
+                  prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         recorded = row < rows.size and rows[row] == i
         if recorded:
             square += window[row] * y * y
@@ -444,7 +468,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
             new[:nq], new[nq:nq + N], new[nq + N:] = q[j], A[j], d[j]
             _newmark_update(du[j], dv[j], da[j], new, nq + N, s)
             if recorded:
-                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP[j], R_p, dy)
+                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP[j], R_p, S_p, dy)
                 cross[:, j] += window[row] * y * dy
         if recorded:
             row += 1
@@ -452,7 +476,8 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loads, direct, R_p, u_bar, a_bar, grad):
+def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loads, direct, R_p, S_p, u_bar, a_bar,
+              grad):
     """Seed g on the signal ``entry`` at a state: its adjoint goes to the state's A and car-body accelerations
     (u_bar, a_bar) and its direct terms to grad (P,), loads[:, direct:direct + W] being the direct dP.
     Returns P_bar, the adjoint of the wheel forces, for the caller to take back to the state."""
@@ -472,13 +497,12 @@ def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loa
         p = entry - nv - W
         u_bar[nq:nq + N] += g * np.ascontiguousarray(probes.Phi[:, p])
         P_bar[:] = g * R_p[p]
-        dR_p, dummy = np.zeros(R_p.shape), np.empty(R_p.shape)
+        dR_p = np.empty(R_p.shape)
         for j in range(grad.size):
             grad[j] += (g * np.dot(u[nq:nq + N], np.ascontiguousarray(probes.dPhi[j, :, p]))
                         + np.dot(P_bar, loads[j, direct:direct + W]))
             if s.correction:
-                _probe_residual(x, trk, wk, probes, dirs.dx0[j] + t * dirs.dV[j], dirs.rho[j], dirs.table[j],
-                                dirs.dT[j], dummy, dR_p, True)
+                _probe_residual_derivative(x, dirs.dx0[j] + t * dirs.dV[j], trk, probes, dirs, j, S_p, dR_p)
                 grad[j] += g * np.dot(dR_p[p], P)
     return P_bar
 
@@ -512,7 +536,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
     y = np.empty(carbody.size + W + probes.x.size)
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     f_bar, w_bar, bA_bar, bd_bar = np.empty(nq), np.empty(W), np.empty(N), np.empty(W)
     new_bar = np.empty(size)
     for i in range(times.size - 1, 0, -1):
@@ -520,12 +544,12 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
         _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
-                  prod, slopes_plus, slopes_minus, loads, R_p, y)
+                  prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         for k in range(lam.shape[0]):
             ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
             if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
                 P_bar = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq,
-                                  P, loads, nq, R_p, ub, ab, grad[k])
+                                  P, loads, nq, R_p, S_p, ub, ab, grad[k])
                 _wheels_T(veh, s, wk, nq, P_bar, ub, vb, ab)
             _newmark_T(ub, vb, ab, n_dyn, s, new_bar)
             _solve_T(veh, trk, s, wk, new_bar[:nq], new_bar[nq:n_dyn], new_bar[n_dyn:], f_bar, w_bar, bA_bar, bd_bar)
@@ -590,7 +614,7 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, delta_s, G, P, D, prod,
-                    slopes_plus, slopes_minus, loads, R_p, y):
+                    slopes_plus, slopes_minus, loads, R_p, S_p, y):
     """As _at_state, with Hertz contact (wk formed by compiled._operator_hertz): the contact forces P and
     their stiffness D = dP/d delta, the pseudo-loads of every direction and the signals y."""
     N, W = trk.Lam.size, veh.x0.size
@@ -616,7 +640,7 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
                       slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
     R_p[:] = 0.0
     if s.correction:
-        _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, dirs.dT[0], R_p, R_p, False)
+        _probe_residual(x, trk, wk, probes, R_p, S_p)
     _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y)
 
 
@@ -709,13 +733,13 @@ def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes,
     _operator_hertz(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
     P = np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, delta_s, hertz[0], P, D, prod,
-                    slopes_plus, slopes_minus, loads, R_p, y)
+                    slopes_plus, slopes_minus, loads, R_p, S_p, y)
     n = nq + trk.Lam.size + W
     for j in range(du.shape[0]):
         _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P,
-                        D * du[j, n:] + loads[j, n + W:], R_p, dY[j])
+                        D * du[j, n:] + loads[j, n + W:], R_p, S_p, dY[j])
 
 
 @numba.njit(cache=True)
@@ -726,7 +750,7 @@ def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s,
     n = nq + N + W
     u, v, a = state[0], state[1], state[2]
     P, new = np.empty(W), np.empty(u.size)
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
         x = veh.x0 + s.V * times[i]
@@ -742,7 +766,7 @@ def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s,
             states[i, 0], states[i, 1], states[i, 2] = u, v, a
         if row < rows.size and rows[row] == i:
             if s.correction:
-                _probe_residual(x, trk, wk, probes, np.zeros(W), 0.0, False, trk.residual, R_p, R_p, False)
+                _probe_residual(x, trk, wk, probes, R_p, S_p)
             _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, signals[row])
             row += 1
     return -1
@@ -759,7 +783,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, n + 2 * W))
     y, dy = np.empty(square.size), np.empty(square.size)
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     lu, pivots = np.empty((W, W)), np.zeros(W, dtype=np.int64)
     row = 0
     for i in range(times.size):
@@ -770,7 +794,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
             return i
         _newmark_update(u, v, a, new, n, s)
         _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, dr[i], delta_s, hertz[0], P, D, prod,
-                        slopes_plus, slopes_minus, loads, R_p, y)
+                        slopes_plus, slopes_minus, loads, R_p, S_p, y)
         for w in range(W):
             if u[n + w] <= 0.0:
                 status[1] += 1
@@ -783,7 +807,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
             _newmark_update(du[j], dv[j], da[j], new, n, s)
             if recorded:  # the wheel forces' tangent: dP = D ddelta + p_G
                 _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P,
-                                D * du[j, n:] + loads[j, n + W:], R_p, dy)
+                                D * du[j, n:] + loads[j, n + W:], R_p, S_p, dy)
                 cross[:, j] += window[row] * y * dy
         if recorded:
             row += 1
@@ -801,7 +825,7 @@ def adjoint_hertz(times, dr, states, nq, veh, trk, s, wk, dirs, probes, carbody,
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, n + 2 * W))
     y = np.empty(carbody.size + W + probes.x.size)
-    R_p = np.zeros((probes.x.size, W))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     lu, pivots = np.empty((W, W)), np.zeros(W, dtype=np.int64)
     new_bar = np.empty(states.shape[2])
     for i in range(times.size - 1, 0, -1):
@@ -809,13 +833,13 @@ def adjoint_hertz(times, dr, states, nq, veh, trk, s, wk, dirs, probes, carbody,
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
         _operator_hertz(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
         _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, dr[i], delta_s, hertz[0], P, D, prod,
-                        slopes_plus, slopes_minus, loads, R_p, y)
+                        slopes_plus, slopes_minus, loads, R_p, S_p, y)
         _contact_factor(wk, D, lu, pivots)
         for k in range(lam.shape[0]):
             ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
             if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
                 P_bar = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq,
-                                  P, loads, n + W, R_p, ub, ab, grad[k])
+                                  P, loads, n + W, R_p, S_p, ub, ab, grad[k])
                 ub[n:] += D * P_bar
             _newmark_T(ub, vb, ab, n, s, new_bar)
             _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, ub, vb, ab, grad[k])
