@@ -305,25 +305,6 @@ def _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy):
-    """dy of direction j: the tangent state's (du, da, dP the total force change) and the direct terms (dR_p
-    None where the probes' residual does not move)."""
-    nv, W = carbody.size, P.size
-    N = probes.Phi.shape[0]
-    for k in range(nv):
-        dy[k] = da[carbody[k]]
-    for w in range(W):
-        dy[nv + w] = -dP[w] / veh.Ps[w] + (P[w] * dirs.dPs[j, w] / veh.Ps[w] ** 2 if dirs.vehicle[j] else 0.0)
-    if probes.x.size:
-        rail = np.dot(du[nq:nq + N], probes.Phi) + np.dot(R_p, dP)
-        if dirs.shape[j, 0] != 0.0 or dirs.shape[j, 2] != 0.0:
-            rail += np.dot(u[nq:nq + N], probes.dPhi[j])
-        if dR_p is not None:
-            rail += np.dot(dR_p, P)
-        dy[nv + W:] = rail
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
     """The transpose of the state-linear part of compiled._wheels' P: adds P_bar's adjoint to the state's."""
     N, W = wk.Phi.shape
@@ -374,16 +355,26 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du, da, nq, P, dP, R_p, S_p, dy):
-    """dy of direction j at a state: its tangent (du, da), dP the tangent of the wheel forces, and the direct
-    terms."""
-    if s.correction and probes.x.size and (_moves(dirs, j) or dirs.table[j]):
-        x = veh.x0 + s.V * t
-        dR_p = np.empty(R_p.shape)
-        _probe_residual_derivative(x, dirs.dx0[j] + t * dirs.dV[j], trk, probes, dirs, j, S_p, dR_p)
-        _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, dR_p, dy)
-    else:
-        _signals_tangent(veh, s, wk, probes, carbody, dirs, j, u, du, da, nq, P, dP, R_p, None, dy)
+def _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY):
+    """dY (P, ny) of every direction at a state: from its tangent (du, da) and dP (P, W), the tangent of the
+    wheel forces, and the direct terms (the static loads' and the probes' shapes and residual)."""
+    nv, W, N = carbody.size, P.size, probes.Phi.shape[0]
+    for k in range(nv):
+        dY[:, k] = da[:, carbody[k]]
+    dY[:, nv:nv + W] = -dP / veh.Ps
+    if probes.x.size:
+        rail = np.dot(np.ascontiguousarray(du[:, nq:nq + N]), probes.Phi) + np.dot(dP, R_p.T)
+    x, dR_p = veh.x0 + s.V * t, np.empty(R_p.shape)
+    for j in range(du.shape[0]):
+        if dirs.vehicle[j]:
+            dY[j, nv:nv + W] += P * dirs.dPs[j] / veh.Ps**2
+        if probes.x.size and (dirs.shape[j, 0] != 0.0 or dirs.shape[j, 2] != 0.0):
+            rail[j] += np.dot(u[nq:nq + N], probes.dPhi[j])
+        if probes.x.size and s.correction and (_moves(dirs, j) or dirs.table[j]):
+            _probe_residual_derivative(x, dirs.dx0[j] + t * dirs.dV[j], trk, probes, dirs, j, S_p, dR_p)
+            rail[j] += np.dot(dR_p, P)
+    if probes.x.size:
+        dY[:, nv + W:] = rail
 
 
 @numba.njit(cache=True)
@@ -397,11 +388,11 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
               slopes_plus, slopes_minus, loads, R_p, S_p, y)
-    zero, dP = np.zeros(W), np.empty(W)
+    zero, dP = np.zeros(W), np.empty((du.shape[0], W))
     for j in range(du.shape[0]):  # dP: the tangent's wheel forces (compiled._wheels, linear) and the direct dP
-        _wheels(veh, s, wk, du[j], dv[j], da[j], nq, zero, zero, zero, zero, z, zd, zdd, dP)
-        dP += loads[j, nq:nq + W]
-        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP, R_p, S_p, dY[j])
+        _wheels(veh, s, wk, du[j], dv[j], da[j], nq, zero, zero, zero, zero, z, zd, zdd, dP[j])
+        dP[j] += loads[j, nq:nq + W]
+    _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
 
 
 @numba.njit(cache=True)
@@ -444,7 +435,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
-    y, dy = np.empty(square.size), np.empty(square.size)
+    y, dY = np.empty(square.size), np.empty((Pn, square.size))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
@@ -467,10 +458,9 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
         for j in range(Pn):
             new[:nq], new[nq:nq + N], new[nq + N:] = q[j], A[j], d[j]
             _newmark_update(du[j], dv[j], da[j], new, nq + N, s)
-            if recorded:
-                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P, dP[j], R_p, S_p, dy)
-                cross[:, j] += window[row] * y * dy
         if recorded:
+            _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
+            cross += (window[row] * y)[:, None] * dY.T
             row += 1
     return -1
 
@@ -737,9 +727,8 @@ def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes,
     _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, delta_s, hertz[0], P, D, prod,
                     slopes_plus, slopes_minus, loads, R_p, S_p, y)
     n = nq + trk.Lam.size + W
-    for j in range(du.shape[0]):
-        _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P,
-                        D * du[j, n:] + loads[j, n + W:], R_p, S_p, dY[j])
+    _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, D * du[:, n:] + loads[:, n + W:],
+                     R_p, S_p, dY)
 
 
 @numba.njit(cache=True)
@@ -782,7 +771,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
     P, D, new = np.empty(W), np.empty(W), np.empty(u.size)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, n + 2 * W))
-    y, dy = np.empty(square.size), np.empty(square.size)
+    y, dY = np.empty(square.size), np.empty((Pn, square.size))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     lu, pivots = np.empty((W, W)), np.zeros(W, dtype=np.int64)
     row = 0
@@ -805,11 +794,10 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
         for j in range(Pn):
             _tangent_hertz(veh, trk, s, wk, nq, du[j], dv[j], da[j], loads[j], D, lu, pivots, new)
             _newmark_update(du[j], dv[j], da[j], new, n, s)
-            if recorded:  # the wheel forces' tangent: dP = D ddelta + p_G
-                _signal_tangent(veh, trk, s, wk, dirs, probes, carbody, j, t, u, du[j], da[j], nq, P,
-                                D * du[j, n:] + loads[j, n + W:], R_p, S_p, dy)
-                cross[:, j] += window[row] * y * dy
-        if recorded:
+        if recorded:  # the wheel forces' tangent: dP = D ddelta + p_G
+            _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P,
+                             D * du[:, n:] + loads[:, n + W:], R_p, S_p, dY)
+            cross += (window[row] * y)[:, None] * dY.T
             row += 1
     return -1
 
