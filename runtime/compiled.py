@@ -50,7 +50,7 @@ Track = namedtuple("Track", ["kind", "params", "nodes", "values", "slopes", "res
 Step = namedtuple("Step", ["V", "e", "a0", "a1", "a2", "a3", "a4", "a5", "dt", "gamma", "correction"])
 # per-step arrays: shapes and their x-derivatives at the wheels, Lambda^-1 Phi, R, the W x W system (LU in
 # place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values, x-derivatives),
-# and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2)
+# and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1)
 Work = namedtuple("Work", ["Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "R", "system", "pivots", "element", "basis",
                            "scratch", "gram"])
 
@@ -121,7 +121,7 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
 def work(N: int, W: int) -> Work:
     return Work(np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)),
                 np.zeros((W, W)), np.zeros((W, W)), np.zeros(W, dtype=np.int64), np.full(W, -1),
-                np.zeros((W, 8)), np.zeros((6, W)), np.zeros((3, W, W)))
+                np.zeros((W, 8)), np.zeros((6, W)), np.zeros((2, W, W)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -419,9 +419,8 @@ def _operator(x, veh, trk, s, wk, third):
     system = np.dot(veh.X, wk.gram[0])
     if full:
         wk.gram[1] = np.dot(wk.dPhi.T, wk.LPhi)
-        wk.gram[2] = np.dot(wk.ddPhi.T, wk.LPhi)
         system += np.dot(veh.X2, wk.gram[1])
-        system += (s.V * s.V * veh.m)[:, None] * wk.gram[2]
+        system += (s.V * s.V * veh.m)[:, None] * np.dot(wk.ddPhi.T, wk.LPhi)
     if s.correction:
         system += np.dot(veh.Xd, wk.R)
     for w in range(W):
@@ -472,38 +471,36 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
 @numba.njit(cache=True, fastmath=_FAST)
 def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     """(q, A, d) = S^-1 [f_q; b_A + Phi w; b_d + R w] by StructuredStepper's elimination, for B right-hand
-    sides at once (rows: f_q, q (B, nq), w, b_d, d, force (B, W), b_A, A (B, N)), with c = Lambda^-1 b_A and
-    the Gram matrices G_k of _operator (so that Phi^(k)T L_b = Phi^(k)T c + G_k P_k):
+    sides at once (rows: f_q, q (B, nq), w, b_d, d, force (B, W), b_A, A (B, N)). With c = Lambda^-1 b_A, the
+    Gram matrices G_k of _operator (Phi^(k)T L_b = Phi^(k)T c + G_k P_k) and M_z = I + Y Lambda^-1 Phi + Xd R
+    the factored W x W system, the wheel forces P = P_k - z are
 
-        y = S_qq^-1 f_q,  P_k = w + Gq^T y,  L_b = c + Lambda^-1 Phi P_k
-        (I + Y Lambda^-1 Phi + Xd R) z = Y L_b + Xd (R P_k + b_d),  P = P_k - z
+        y = S_qq^-1 f_q,  P_k = w + Gq^T y,  M_z P = P_k - (X Phi^T c + X2 Phi'^T c + V^2 m Phi''^T c + Xd b_d)
         A = c + Lambda^-1 Phi P,  d = R P + b_d,  q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d
 
-    and the wheel forces P into ``force`` (Lambda A = b_A + Phi P: the force that loads the modes)."""
+    (written into ``force``: Lambda A = b_A + Phi P, the force that loads the modes)."""
     B, nq = f_q.shape
     W = w.shape[1]
     full = s.e != 0.0
-    y, P_k, t_w, t_q = np.empty((B, nq)), np.empty((B, W)), np.empty(W), np.empty(nq)
+    y, P_k, t_q = np.empty((B, nq)), np.empty((B, W)), np.empty(nq)
     for b in range(B):
         _block_dot(veh.Sinv, f_q[b], y[b], veh.dofs, veh.dofs, False)
         _block_dot(veh.Gq, y[b], P_k[b], veh.dofs, veh.wheels, True)
     P_k += w
     c = b_A * trk.inv_lam
     Pc = np.dot(c, wk.Phi)
-    z = np.dot(Pc + np.dot(P_k, wk.gram[0].T), veh.X.T)
+    force[:] = P_k - np.dot(Pc, veh.X.T)
     if full:
-        P1c, P2c = np.dot(c, wk.dPhi), np.dot(c, wk.ddPhi)
-        z += np.dot(P1c + np.dot(P_k, wk.gram[1].T), veh.X2.T)
-        z += (s.V * s.V * veh.m) * (P2c + np.dot(P_k, wk.gram[2].T))
+        P1c = np.dot(c, wk.dPhi)
+        force -= np.dot(P1c, veh.X2.T) + (s.V * s.V * veh.m) * np.dot(c, wk.ddPhi)
     if s.correction:
-        z += np.dot(np.dot(P_k, wk.R) + b_d, veh.Xd.T)  # R symmetric
+        force -= np.dot(b_d, veh.Xd.T)
     for b in range(B):
-        _lu_solve(wk.system, wk.pivots, z[b])
-    force[:] = P_k - z
+        _lu_solve(wk.system, wk.pivots, force[b])
     A[:] = c + np.dot(force, wk.LPhi.T)
     at_wheels = Pc + np.dot(force, wk.gram[0].T)
     if s.correction:
-        d[:] = np.dot(force, wk.R) + b_d
+        d[:] = np.dot(force, wk.R) + b_d  # R symmetric
     else:
         d[:] = 0.0
     if full:
@@ -558,23 +555,13 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
         at1_bar = s.e * s.V * t_w
         c_bar += np.dot(wk.dPhi, at1_bar)
         force_bar += np.dot(at1_bar, wk.gram[1])
-    z_bar = -force_bar  # P = P_k - z
+    _lu_solve_transposed(wk.system, wk.pivots, force_bar)  # M_z P = P_k - (X Phi^T c + ... + Xd b_d)
     Pk_bar = force_bar.copy()
-    _lu_solve_transposed(wk.system, wk.pivots, z_bar)  # z = M_z^-1 rhs
-    t_w = np.dot(veh.X.T, z_bar)  # rhs = X (Phi^T c + G0 P_k) + X2 (...) + V^2 m (...) + Xd (R P_k + b_d)
-    c_bar += np.dot(wk.Phi, t_w)
-    Pk_bar += np.dot(t_w, wk.gram[0])
+    c_bar -= np.dot(wk.Phi, np.dot(veh.X.T, force_bar))
     if full:
-        t_w = np.dot(veh.X2.T, z_bar)
-        c_bar += np.dot(wk.dPhi, t_w)
-        Pk_bar += np.dot(t_w, wk.gram[1])
-        t_w = s.V * s.V * veh.m * z_bar
-        c_bar += np.dot(wk.ddPhi, t_w)
-        Pk_bar += np.dot(t_w, wk.gram[2])
+        c_bar -= np.dot(wk.dPhi, np.dot(veh.X2.T, force_bar)) + np.dot(wk.ddPhi, s.V * s.V * veh.m * force_bar)
     if s.correction:
-        t_w = np.dot(veh.Xd.T, z_bar)
-        Pk_bar += np.dot(wk.R, t_w)
-        bd_bar += t_w
+        bd_bar -= np.dot(veh.Xd.T, force_bar)
     bA_bar[:] = c_bar * trk.inv_lam  # c = Lambda^-1 b_A
     w_bar[:] = Pk_bar  # P_k = w + Gq^T y
     y_bar = q_bar.copy()
@@ -628,17 +615,39 @@ def _newmark_update(u, v, a, new, dynamic, s):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _wheels(veh, s, wk, u, v, a, nq, r, dr, ddr, static, z, zd, zdd, P):
+def _at_wheels(wk, u, v, a, nq, full, every, out):
+    """The modal states at the wheels: out[k] for k = 0..8 = Phi^(i)T A (i = 0..3), Phi^(i)T A' (i = 0..2),
+    Phi^(i)T A'' (i = 0..1), Phi^(i) the i-th x-derivative of the shapes (``every``); else those with Phi
+    (0, 4, 7) and, with ``full`` (the full formulation), Phi'^T A, Phi'^T A', Phi''^T A (1, 5, 2)."""
+    N = wk.Phi.shape[0]
+    modal = np.empty((3, N))
+    modal[0], modal[1], modal[2] = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
+    g = np.dot(modal, wk.Phi)
+    out[0], out[4], out[7] = g[0], g[1], g[2]
+    if every:
+        g = np.dot(modal, wk.dPhi)
+        out[1], out[5], out[8] = g[0], g[1], g[2]
+        g = np.dot(modal[:2], wk.ddPhi)
+        out[2], out[6] = g[0], g[1]
+        out[3] = np.dot(modal[0], wk.d3Phi)
+    elif full:
+        g = np.dot(modal[:2], wk.dPhi)
+        out[1], out[5] = g[0], g[1]
+        out[2] = np.dot(modal[0], wk.ddPhi)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
     """The wheels by compatibility at a state: z = Phi^T A + d + r, z' and z'' (runtime.coupling.Coupling.wheels),
-    and their force P = P_s + Kc^T q + Cc^T q' - k1 z - c1 z' - m z'' (P_s = ``static``: zero for a tangent)."""
-    N, W = wk.Phi.shape
-    A, vA, aA = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
-    z[:] = np.dot(A, wk.Phi) + u[nq + N:] + r
-    zd[:] = np.dot(vA, wk.Phi) + s.V * dr
-    zdd[:] = np.dot(aA, wk.Phi) + s.V * s.V * ddr
+    and their force P = P_s + Kc^T q + Cc^T q' - k1 z - c1 z' - m z'' (P_s = ``static``: zero for a tangent), from
+    the modal states at the wheels ``at`` (_at_wheels)."""
+    W = z.size
+    z[:] = at[0] + u[u.size - W:] + r
+    zd[:] = at[4] + s.V * dr
+    zdd[:] = at[7] + s.V * s.V * ddr
     if s.e != 0.0:
-        zd += s.V * np.dot(A, wk.dPhi)
-        zdd += 2.0 * s.V * np.dot(vA, wk.dPhi) + s.V * s.V * np.dot(A, wk.ddPhi)
+        zd += s.V * at[1]
+        zdd += 2.0 * s.V * at[5] + s.V * s.V * at[2]
     t_w = np.empty(W)
     _block_dot(veh.Kc, u[:nq], P, veh.dofs, veh.wheels, True)
     _block_dot(veh.Cc, v[:nq], t_w, veh.dofs, veh.wheels, True)
@@ -651,14 +660,15 @@ def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, ro
     the steps ``rows``; returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
     new = np.empty(u.size)
-    z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    z, zd, zdd, P, at = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W))
     row = 0
     for i in range(times.size):
         if not _step(veh.x0 + s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
-            _wheels(veh, s, wk, u, v, a, nq, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
+            _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
+            _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
             out_u[row] = u
             out_acc[row] = a[:nq]
             out_P[row] = P

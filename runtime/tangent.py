@@ -40,9 +40,9 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from runtime.compiled import (_FAST, SINE, _block_dot, _eliminate_hertz, _finish_hertz, _lu_factor, _lu_solve,
-                              _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs, _rhs_T,
-                              _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_table)
+from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz, _lu_factor,
+                              _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs,
+                              _rhs_T, _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_table)
 
 # The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
 # (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma,
@@ -62,16 +62,6 @@ Probes = namedtuple("Probes", ["x", "Phi", "dPhi", "element", "basis"])
 
 
 # --- what every direction shares at one step --------------------------------------------------------
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _products(wk, u, v, a, nq, out):
-    """out[k] for k = 0..8: Phi^(i)T A (i = 0..3), Phi^(i)T A' (i = 0..2), Phi^(i)T A'' (i = 0..1) at the wheels."""
-    N = wk.Phi.shape[0]
-    A, vA, aA = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
-    out[0], out[1], out[2], out[3] = np.dot(A, wk.Phi), np.dot(A, wk.dPhi), np.dot(A, wk.ddPhi), np.dot(A, wk.d3Phi)
-    out[4], out[5], out[6] = np.dot(vA, wk.Phi), np.dot(vA, wk.dPhi), np.dot(vA, wk.ddPhi)
-    out[7], out[8] = np.dot(aA, wk.Phi), np.dot(aA, wk.dPhi)
-
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _hermite_weights(s, h, top, out):
@@ -334,11 +324,8 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
     the signals y."""
     N, W = trk.Lam.size, veh.x0.size
     x = veh.x0 + s.V * t
-    _wheels(veh, s, wk, u, v, a, nq, r, dr, ddr, veh.Ps, z, zd, zdd, P)
-    if dirs.shapes or s.e != 0.0:
-        _products(wk, u, v, a, nq, prod)
-    else:
-        prod[0] = np.dot(u[nq:nq + N], wk.Phi)
+    _at_wheels(wk, u, v, a, nq, s.e != 0.0, dirs.shapes, prod)
+    _wheels(veh, s, u, v, nq, prod, r, dr, ddr, veh.Ps, z, zd, zdd, P)
     plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
     if s.correction and (dirs.slopes or np.any(dirs.table)):
         _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
@@ -390,7 +377,8 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
               slopes_plus, slopes_minus, loads, R_p, S_p, y)
     zero, dP = np.zeros(W), np.empty((du.shape[0], W))
     for j in range(du.shape[0]):  # dP: the tangent's wheel forces (compiled._wheels, linear) and the direct dP
-        _wheels(veh, s, wk, du[j], dv[j], da[j], nq, zero, zero, zero, zero, z, zd, zdd, dP[j])
+        _at_wheels(wk, du[j], dv[j], da[j], nq, s.e != 0.0, False, prod)
+        _wheels(veh, s, du[j], dv[j], nq, prod, zero, zero, zero, zero, z, zd, zdd, dP[j])
         dP[j] += loads[j, nq:nq + W]
     _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
 
@@ -403,7 +391,7 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
     N, W = trk.Lam.size, veh.x0.size
     u, v, a = state[0], state[1], state[2]
     new = np.empty(u.size)
-    z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
+    z, zd, zdd, P, at = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
@@ -414,7 +402,8 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
         if states.shape[0] == times.size:
             states[i, 0], states[i, 1], states[i, 2] = u, v, a
         if row < rows.size and rows[row] == i:
-            _wheels(veh, s, wk, u, v, a, nq, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
+            _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
+            _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
             if s.correction:
                 _probe_residual(x, trk, wk, probes, R_p, S_p)
             _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, signals[row])
