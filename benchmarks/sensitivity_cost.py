@@ -9,7 +9,7 @@ keys) of the 3 outputs (carbody_acceleration_rms: 8 values, wheel_unloading_rate
 rail_deflection_rms: 1) together by the automatic choice (forward here: 10 directions against 41
 entries), and of carbody_acceleration_rms alone by each sweep; the derivative data and the start
 included, imports and Numba's compilation not (a short warm-up run first). Against runtime.simulate
-with its default stepper (compiled). All with one BLAS thread (threadpoolctl). Memory: a child process
+with its default stepper (compiled), each the best of REPEATS interleaved runs. All with one BLAS thread (threadpoolctl). Memory: a child process
 runs the reverse sweep over --memory-steps steps, the section lengthened to 1250 m so that the train
 stays on it, and reports its peak resident set size (getrusage). Usage:
 
@@ -33,6 +33,7 @@ from runtime import scenario
 
 REFERENCE = Path(__file__).parent.parent / "examples" / "reference_train.toml"
 OUTPUTS = ["carbody_acceleration_rms", "wheel_unloading_rate_rms", "rail_deflection_rms"]
+REPEATS = 3
 PARAMETERS = [
     "china_star_power_car.carbody.mass", "double_deck_coach.carbody.mass",
     "double_deck_coach.bogies[0].secondary.stiffness", "double_deck_coach.bogies[0].secondary.damping",
@@ -55,11 +56,17 @@ def cost(steps: int) -> None:
         runtime.simulate(warm)
         runtime.sensitivity(warm, wrt=PARAMETERS, of=OUTPUTS)
         runtime.sensitivity(warm, wrt=PARAMETERS, of=OUTPUTS[:1], mode="reverse")
-        compiled = min(timed(lambda: runtime.simulate(sc)) for _ in range(3))
+        cases = [(tuple(OUTPUTS), "auto"), (tuple(OUTPUTS[:1]), "forward"), (tuple(OUTPUTS[:1]), "reverse")]
+        best = {key: float("inf") for key in ["simulation", *cases]}
+        for _ in range(REPEATS):  # interleaved, the best of each: the ratios measure the methods on a shared machine
+            best["simulation"] = min(best["simulation"], timed(lambda: runtime.simulate(sc)))
+            for outputs, mode in cases:
+                seconds = timed(lambda: runtime.sensitivity(sc, wrt=PARAMETERS, of=list(outputs), mode=mode))
+                best[outputs, mode] = min(best[outputs, mode], seconds)
+        compiled = best["simulation"]
         print(f"simulation, default (compiled) stepper: {compiled:6.2f} s  ({compiled / sc.steps * 1e6:5.0f} us/step)")
-        cases = [(OUTPUTS, "auto"), (OUTPUTS[:1], "forward"), (OUTPUTS[:1], "reverse")]
         for outputs, mode in cases:
-            seconds = timed(lambda: runtime.sensitivity(sc, wrt=PARAMETERS, of=outputs, mode=mode))
+            seconds = best[outputs, mode]
             label = f"{len(outputs)} outputs" if len(outputs) > 1 else outputs[0]
             print(f"gradient of {label:24s} {mode:7s}: {seconds:6.2f} s  ({seconds / sc.steps * 1e6:5.0f} us/step)  "
                   f"{seconds / compiled:5.2f} x one simulation (target <= 3)")

@@ -258,6 +258,33 @@ def _lu_solve(A, pivots, b):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _lu_solve_rows(A, pivots, X):
+    """Each row x of X (B, n) overwritten by A^-1 x, from the factors of _lu_factor (_lu_solve for B right-hand
+    sides at once, the inner loops over them)."""
+    n, B = A.shape[0], X.shape[0]
+    Y = np.ascontiguousarray(X.T)
+    for k in range(n):
+        p = pivots[k]
+        if p != k:
+            for b in range(B):
+                Y[k, b], Y[p, b] = Y[p, b], Y[k, b]
+    for i in range(n):
+        for j in range(i):
+            f = A[i, j]
+            for b in range(B):
+                Y[i, b] -= f * Y[j, b]
+    for i in range(n - 1, -1, -1):
+        for j in range(i + 1, n):
+            f = A[i, j]
+            for b in range(B):
+                Y[i, b] -= f * Y[j, b]
+        inv = 1.0 / A[i, i]
+        for b in range(B):
+            Y[i, b] *= inv
+    X[:] = Y.T
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _lu_solve_transposed(A, pivots, b):
     """x = A^-T b from the factors of _lu_factor (A^T = U^T L^T P); b is overwritten and returned."""
     n = b.size
@@ -441,31 +468,19 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
     directions B = P, so that the products with the shapes are matrix products)."""
     B, N = u.shape[0], trk.Lam.size
     modal = np.empty((2 * B, N))  # mu_A of each state, then cu_A of each
-    cu_q = np.empty((B, nq))
     for b in range(B):
         for n in range(N):
             un, vn, an = u[b, nq + n], v[b, nq + n], a[b, nq + n]
             modal[b, n] = s.a0 * un + s.a2 * vn + s.a3 * an
             modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
             b_A[b, n] = modal[b, n] + trk.D[n] * modal[B + b, n]
-        for k in range(nq):
-            cu_q[b, k] = s.a1 * u[b, k] + s.a4 * v[b, k] + s.a5 * a[b, k]
     at_wheels = np.dot(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
+    # the vehicle matrices are block diagonal by car; dense products of B rows are faster at these sizes
+    uq, vq, aq = np.ascontiguousarray(u[:, :nq]), np.ascontiguousarray(v[:, :nq]), np.ascontiguousarray(a[:, :nq])
+    f_q[:] = np.dot(uq, veh.Mu.T) + np.dot(vq, veh.Mv.T) + np.dot(aq, veh.Ma.T) - np.dot(at_wheels[B:], veh.Cc.T)
+    w[:] = veh.m * at_wheels[:B] + veh.c1 * at_wheels[B:] - np.dot(s.a1 * uq + s.a4 * vq + s.a5 * aq, veh.Cc)
     if s.e != 0.0:
-        slopes = np.dot(modal[B:], wk.dPhi)
-    t_q, t_w = np.empty(nq), np.empty(w.shape[1])
-    for b in range(B):
-        _block_dot(veh.Mu, u[b], f_q[b], veh.dofs, veh.dofs, False)
-        _block_dot(veh.Mv, v[b], t_q, veh.dofs, veh.dofs, False)
-        f_q[b] += t_q
-        _block_dot(veh.Ma, a[b], t_q, veh.dofs, veh.dofs, False)
-        f_q[b] += t_q
-        _block_dot(veh.Cc, at_wheels[B + b], t_q, veh.dofs, veh.wheels, False)
-        f_q[b] -= t_q
-        _block_dot(veh.Cc, cu_q[b], t_w, veh.dofs, veh.wheels, True)
-        w[b] = veh.m * at_wheels[b] + veh.c1 * at_wheels[B + b] - t_w
-        if s.e != 0.0:
-            w[b] += 2.0 * s.V * veh.m * slopes[b]
+        w += 2.0 * s.V * veh.m * np.dot(modal[B:], wk.dPhi)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -479,14 +494,9 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         A = c + Lambda^-1 Phi P,  d = R P + b_d,  q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d
 
     (written into ``force``: Lambda A = b_A + Phi P, the force that loads the modes)."""
-    B, nq = f_q.shape
-    W = w.shape[1]
     full = s.e != 0.0
-    y, P_k, t_q = np.empty((B, nq)), np.empty((B, W)), np.empty(nq)
-    for b in range(B):
-        _block_dot(veh.Sinv, f_q[b], y[b], veh.dofs, veh.dofs, False)
-        _block_dot(veh.Gq, y[b], P_k[b], veh.dofs, veh.wheels, True)
-    P_k += w
+    y = np.dot(f_q, veh.Sinv.T)  # dense products of B rows, as in _rhs
+    P_k = w + np.dot(y, veh.Gq)
     c = b_A * trk.inv_lam
     Pc = np.dot(c, wk.Phi)
     force[:] = P_k - np.dot(Pc, veh.X.T)
@@ -495,25 +505,16 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         force -= np.dot(P1c, veh.X2.T) + (s.V * s.V * veh.m) * np.dot(c, wk.ddPhi)
     if s.correction:
         force -= np.dot(b_d, veh.Xd.T)
-    for b in range(B):
-        _lu_solve(wk.system, wk.pivots, force[b])
+    _lu_solve_rows(wk.system, wk.pivots, force)
     A[:] = c + np.dot(force, wk.LPhi.T)
-    at_wheels = Pc + np.dot(force, wk.gram[0].T)
+    q[:] = y + np.dot(Pc + np.dot(force, wk.gram[0].T), veh.Z.T)
     if s.correction:
         d[:] = np.dot(force, wk.R) + b_d  # R symmetric
+        q += np.dot(d, veh.Zk.T)
     else:
         d[:] = 0.0
     if full:
-        slopes = P1c + np.dot(force, wk.gram[1].T)
-    for b in range(B):
-        _block_dot(veh.Z, at_wheels[b], q[b], veh.dofs, veh.wheels, False)
-        q[b] += y[b]
-        if s.correction:
-            _block_dot(veh.Zk, d[b], t_q, veh.dofs, veh.wheels, False)
-            q[b] += t_q
-        if full:
-            _block_dot(veh.Zc, slopes[b], t_q, veh.dofs, veh.wheels, False)
-            q[b] += s.e * s.V * t_q
+        q += s.e * s.V * np.dot(P1c + np.dot(force, wk.gram[1].T), veh.Zc.T)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
