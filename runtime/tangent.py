@@ -50,12 +50,12 @@ from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _eliminate_he
 # node-scaling coefficient rho (P,), the Hertz constant dG (P,); for the beam's residual the constants of the
 # wheels' distances s = x_i - x_j (the wheels move together), sign(s) T'(|s|) (W, W) and dT(|s|) (P, W, W);
 # ``vehicle``, ``modal`` and ``table`` flag the parameters whose vehicle matrices, modal frequencies or damping,
-# or residual table move; ``moving`` whether any moves the wheels,
+# or residual table move, ``nonzero`` (P, 5) which of dM, dC, dK, dKc, dCc do; ``moving`` whether any moves the wheels,
 # ``shapes`` whether any changes the shapes at the wheels (then the products with the shapes' x-derivatives
 # up to the third are needed), ``slopes`` whether the residual's x-derivatives are (a moving wheel, the length).
 Directions = namedtuple("Directions", ["dM", "dC", "dK", "dKc", "dCc", "dm", "dk1", "dc1", "dPs", "dx0", "dV", "shape",
-                                       "dw2", "dD", "dT", "rho", "dG", "minus_slopes", "dT_minus", "vehicle", "modal",
-                                       "table", "moving", "shapes", "slopes"])
+                                       "dw2", "dD", "dT", "rho", "dG", "minus_slopes", "dT_minus", "vehicle", "nonzero",
+                                       "modal", "table", "moving", "shapes", "slopes"])
 # The rail probes: positions, Phi(x_p) (N, np), its parameter derivatives (P, N, np), and their Hermite
 # elements and bases for the FE track's residual.
 Probes = namedtuple("Probes", ["x", "Phi", "dPhi", "element", "basis"])
@@ -212,14 +212,53 @@ def _loaded_modes(x, wk, P, shapes, loaded):
 @numba.njit(cache=True, fastmath=_FAST)
 def _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A):
     """L_A += dPhi P = alpha Phi P + Phi' ((dx0 + t dV + gamma x) P), from the shared ``loaded``."""
-    if alpha != 0.0:
-        L_A += alpha * loaded[0]
-    if dirs.dV[j] != 0.0:
-        L_A += t * dirs.dV[j] * loaded[1]
-    if gamma != 0.0:
-        L_A += gamma * loaded[2]
+    b = t * dirs.dV[j]
+    if alpha != 0.0 or b != 0.0 or gamma != 0.0:
+        for n in range(L_A.size):
+            L_A[n] += alpha * loaded[0, n] + b * loaded[1, n] + gamma * loaded[2, n]
     if np.any(dirs.dx0[j] != 0.0):
         L_A += np.dot(wk.dPhi, dirs.dx0[j] * P)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _block_dot_add(A, x, out, rows, cols, transpose, scale):
+    """out += scale A x (or scale A^T x), A block diagonal as in compiled._block_dot."""
+    for k in range(rows.size - 1):
+        if transpose:
+            for j in range(cols[k], cols[k + 1]):
+                t = 0.0
+                for i in range(rows[k], rows[k + 1]):
+                    t += A[i, j] * x[i]
+                out[j] += scale * t
+        else:
+            for i in range(rows[k], rows[k + 1]):
+                t = 0.0
+                for j in range(cols[k], cols[k + 1]):
+                    t += A[i, j] * x[j]
+                out[i] += scale * t
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _vehicle_load(veh, dirs, j, q, vq, aq, z, zd, zdd, L_q, L_w):
+    """The vehicle matrices' part of direction j's pseudo-load, added to L_q and L_w (the matrices that do not
+    move, dirs.nonzero[j], skipped):
+
+        L_q += -(dM q'' + dC q' + dK q) + dKc z + dCc z',   L_w += dP_s - dk1 z - dc1 z' - dm z'' + dKc^T q + dCc^T q'"""
+    nz, dofs, wheels = dirs.nonzero[j], veh.dofs, veh.wheels
+    for w in range(z.size):
+        L_w[w] += dirs.dPs[j, w] - dirs.dk1[j, w] * z[w] - dirs.dc1[j, w] * zd[w] - dirs.dm[j, w] * zdd[w]
+    if nz[0]:
+        _block_dot_add(dirs.dM[j], aq, L_q, dofs, dofs, False, -1.0)
+    if nz[1]:
+        _block_dot_add(dirs.dC[j], vq, L_q, dofs, dofs, False, -1.0)
+    if nz[2]:
+        _block_dot_add(dirs.dK[j], q, L_q, dofs, dofs, False, -1.0)
+    if nz[3]:
+        _block_dot_add(dirs.dKc[j], q, L_w, dofs, wheels, True, 1.0)
+        _block_dot_add(dirs.dKc[j], z, L_q, dofs, wheels, False, 1.0)
+    if nz[4]:
+        _block_dot_add(dirs.dCc[j], vq, L_w, dofs, wheels, True, 1.0)
+        _block_dot_add(dirs.dCc[j], zd, L_q, dofs, wheels, False, 1.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -255,21 +294,7 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
         _block_dot(veh.Cc, dzd, t_q, veh.dofs, veh.wheels, False)
         L_q += t_q
     if dirs.vehicle[j]:
-        L_w += dirs.dPs[j] - dirs.dk1[j] * z - dirs.dc1[j] * zd - dirs.dm[j] * zdd
-        _block_dot(dirs.dKc[j], u[:nq], t_w, veh.dofs, veh.wheels, True)
-        L_w += t_w
-        _block_dot(dirs.dCc[j], v[:nq], t_w, veh.dofs, veh.wheels, True)
-        L_w += t_w
-        _block_dot(dirs.dM[j], a[:nq], t_q, veh.dofs, veh.dofs, False)
-        L_q -= t_q
-        _block_dot(dirs.dC[j], v[:nq], t_q, veh.dofs, veh.dofs, False)
-        L_q -= t_q
-        _block_dot(dirs.dK[j], u[:nq], t_q, veh.dofs, veh.dofs, False)
-        L_q -= t_q
-        _block_dot(dirs.dKc[j], z, t_q, veh.dofs, veh.wheels, False)
-        L_q += t_q
-        _block_dot(dirs.dCc[j], zd, t_q, veh.dofs, veh.wheels, False)
-        L_q += t_q
+        _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], z, zd, zdd, L_q, L_w)
     L_A[:] = 0.0
     if dirs.modal[j]:
         for n in range(N):
@@ -329,7 +354,7 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
     plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
     if s.correction and (dirs.slopes or np.any(dirs.table)):
         _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
-    dR, loaded = np.empty((W, W)), np.empty((3, N))
+    dR, loaded = np.empty((W, W)), np.zeros((3, N))
     _loaded_modes(x, wk, P, dirs.shapes, loaded)
     for j in range(loads.shape[0]):
         L = loads[j]
@@ -562,25 +587,8 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
     L_q[:] = 0.0
     L_z[:] = 0.0
     if dirs.vehicle[j]:
-        q, vq, aq = u[:nq], v[:nq], a[:nq]
-        z, zd, zdd = u[n:n + W], v[n:n + W], a[n:n + W]
         L_d += (2.0 / 3.0) * delta_s * dirs.dPs[j] / veh.Ps
-        t_w, t_q = np.empty(W), np.empty(nq)
-        L_z[:] = dirs.dPs[j] - dirs.dk1[j] * z - dirs.dc1[j] * zd - dirs.dm[j] * zdd
-        _block_dot(dirs.dKc[j], q, t_w, veh.dofs, veh.wheels, True)
-        L_z += t_w
-        _block_dot(dirs.dCc[j], vq, t_w, veh.dofs, veh.wheels, True)
-        L_z += t_w
-        _block_dot(dirs.dM[j], aq, t_q, veh.dofs, veh.dofs, False)
-        L_q -= t_q
-        _block_dot(dirs.dC[j], vq, t_q, veh.dofs, veh.dofs, False)
-        L_q -= t_q
-        _block_dot(dirs.dK[j], q, t_q, veh.dofs, veh.dofs, False)
-        L_q -= t_q
-        _block_dot(dirs.dKc[j], z, t_q, veh.dofs, veh.wheels, False)
-        L_q += t_q
-        _block_dot(dirs.dCc[j], zd, t_q, veh.dofs, veh.wheels, False)
-        L_q += t_q
+        _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], u[n:n + W], v[n:n + W], a[n:n + W], L_q, L_z)
     L_A[:] = 0.0
     if dirs.modal[j]:
         for m in range(N):
@@ -611,7 +619,7 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
     plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
     if s.correction and (dirs.slopes or np.any(dirs.table)):
         _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
-    dR, loaded = np.empty((W, W)), np.empty((3, N))
+    dR, loaded = np.empty((W, W)), np.zeros((3, N))
     _loaded_modes(x, wk, P, dirs.shapes, loaded)
     for j in range(loads.shape[0]):
         L = loads[j]
