@@ -1,11 +1,13 @@
 """The structured Newmark step of :class:`runtime.coupling.StructuredStepper`, compiled (Numba).
 
 Same algebra, same results to rounding: a chunk of steps runs in one compiled call, so the
-Python overhead (about 45 us a NumPy step) is paid once per chunk. The step is written in pieces
-that the tangent and the adjoint of the step (runtime/tangent.py) use as they are: ``_operator``
-(the mode shapes at the wheels, the residual flexibility and the factors of the W x W system at one
-time), ``_rhs`` (the Newmark right-hand side M mu + C cu in the structured slots below) and
-``_solve`` (S^-1 of a right-hand side), with ``_rhs_T`` and ``_solve_T`` their transposes.
+Python overhead (about 45 us a NumPy step) is paid once per chunk. The step (``_step``) is written in
+pieces that the tangent and the adjoint of the step (runtime/tangent.py) use as they are: ``_operator``
+(the mode shapes at the wheels, the residual flexibility, the Gram matrices and the factors of the
+W x W system at one time), ``_rhs`` (the Newmark right-hand side M mu + C cu in the structured slots
+below) and ``_solve`` (S^-1 of right-hand sides), both for B right-hand sides at once (the
+simulation's one, or the sensitivities' P tangent directions), with ``_rhs_T`` and ``_solve_T``
+their transposes. With Hertz contact, ``_step_hertz`` likewise.
 
 A right-hand side of the compatibility step is given in four slots, (f_q, w, b_A, b_d): the vehicle
 rows f_q, a wheel-force vector w that loads the modes by Phi w and the residual rows by R w, and

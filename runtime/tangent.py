@@ -9,9 +9,10 @@ solution obeys the same step with the same operator S = K + a0 M + a1 C and a ps
 
     S du' = M dmu + C dcu - dR/dp (u', v', a'),   dmu, dcu the Newmark predictors of (du, dv, da)
 
-so a tangent direction reuses everything the primal step has factored at that time (_operator) and
-costs a _rhs, a _solve and the pseudo-load: O(N W) products and the vehicle blocks. The adjoint runs
-the transposed steps backward (_solve_T, _rhs_T), the pseudo-loads contracted with it.
+so the tangent directions are extra right-hand sides of the primal step: they reuse everything it has
+factored at that time (_operator), and all of them together cost one batched _rhs and _solve (O(N W)
+products a direction, as matrix products) and their pseudo-loads. The adjoint runs the transposed
+steps backward (_solve_T, _rhs_T), the pseudo-loads contracted with it.
 
 The pseudo-load is the parameter derivative of R at the primal state, the state held, in the
 structured slots of runtime.compiled (f_q, w, b_A, b_d): with z, z', z'' and P the wheels' kinematics
@@ -25,7 +26,8 @@ and force at the state (compiled._wheels),
     L_q = -(dM q'' + dC q' + dK q - dKc z - dCc z') + Kc dz + Cc dz',    L_w = dP
     L_A = -(dD A' + d(omega^2) A) + dPhi P,    L_d = dR P
 
-(Hertz contact: the rows of runtime.coupling's Hertz system, likewise.) A parameter moves the shapes
+(Hertz contact: the rows of runtime.coupling's Hertz system likewise, _pseudo_hertz, and the contact
+linearised in the step, dP = P'(delta) ddelta + dP/dp at delta held.) A parameter moves the shapes
 at the wheels by dPhi^(i) = (alpha + i beta) Phi^(i) + (dx + gamma x) Phi^(i+1), i the order of the
 x-derivative: dx = dx0 + t dV for a parameter that moves the wheels (the speed, an offset), and
 alpha, beta, gamma for the beam's length (-1/2L, -1/L, -1/L) and mass (-1/2m, 0, 0); likewise
