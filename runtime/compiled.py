@@ -217,6 +217,20 @@ def _block_dot(A, x, out, rows, cols, transpose):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _rows_dot(A, X, rows, cols, transpose):
+    """Each row x of X times A (A x, or A^T x), A block diagonal as in _block_dot: by blocks for one or two
+    rows, as one dense matrix product for more (faster at these sizes)."""
+    B = X.shape[0]
+    out = np.empty((B, A.shape[1] if transpose else A.shape[0]))
+    if B <= 2:
+        for b in range(B):
+            _block_dot(A, X[b], out[b], rows, cols, transpose)
+        return out
+    Xc = np.ascontiguousarray(X)
+    return np.dot(Xc, A) if transpose else np.dot(Xc, A.T)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _lu_factor(A, pivots):
     """A = P^T L U in place (partial pivoting, rows swapped whole; L unit lower below the diagonal)."""
     n = A.shape[0]
@@ -264,6 +278,9 @@ def _lu_solve_rows(A, pivots, X):
     """Each row x of X (B, n) overwritten by A^-1 x, from the factors of _lu_factor (_lu_solve for B right-hand
     sides at once, the inner loops over them)."""
     n, B = A.shape[0], X.shape[0]
+    if B == 1:
+        _lu_solve(A, pivots, X[0])
+        return
     Y = np.ascontiguousarray(X.T)
     for k in range(n):
         p = pivots[k]
@@ -477,10 +494,12 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
             modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
             b_A[b, n] = modal[b, n] + trk.D[n] * modal[B + b, n]
     at_wheels = np.dot(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
-    # the vehicle matrices are block diagonal by car; dense products of B rows are faster at these sizes
-    uq, vq, aq = np.ascontiguousarray(u[:, :nq]), np.ascontiguousarray(v[:, :nq]), np.ascontiguousarray(a[:, :nq])
-    f_q[:] = np.dot(uq, veh.Mu.T) + np.dot(vq, veh.Mv.T) + np.dot(aq, veh.Ma.T) - np.dot(at_wheels[B:], veh.Cc.T)
-    w[:] = veh.m * at_wheels[:B] + veh.c1 * at_wheels[B:] - np.dot(s.a1 * uq + s.a4 * vq + s.a5 * aq, veh.Cc)
+    dofs, wheels = veh.dofs, veh.wheels
+    uq, vq, aq = u[:, :nq], v[:, :nq], a[:, :nq]
+    f_q[:] = (_rows_dot(veh.Mu, uq, dofs, dofs, False) + _rows_dot(veh.Mv, vq, dofs, dofs, False)
+              + _rows_dot(veh.Ma, aq, dofs, dofs, False) - _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, False))
+    w[:] = veh.m * at_wheels[:B] + veh.c1 * at_wheels[B:] - _rows_dot(veh.Cc, s.a1 * uq + s.a4 * vq + s.a5 * aq,
+                                                                        dofs, wheels, True)
     if s.e != 0.0:
         w += 2.0 * s.V * veh.m * np.dot(modal[B:], wk.dPhi)
 
@@ -497,8 +516,9 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
 
     (written into ``force``: Lambda A = b_A + Phi P, the force that loads the modes)."""
     full = s.e != 0.0
-    y = np.dot(f_q, veh.Sinv.T)  # dense products of B rows, as in _rhs
-    P_k = w + np.dot(y, veh.Gq)
+    dofs, wheels = veh.dofs, veh.wheels
+    y = _rows_dot(veh.Sinv, f_q, dofs, dofs, False)
+    P_k = w + _rows_dot(veh.Gq, y, dofs, wheels, True)
     c = b_A * trk.inv_lam
     Pc = np.dot(c, wk.Phi)
     force[:] = P_k - np.dot(Pc, veh.X.T)
@@ -509,14 +529,14 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         force -= np.dot(b_d, veh.Xd.T)
     _lu_solve_rows(wk.system, wk.pivots, force)
     A[:] = c + np.dot(force, wk.LPhi.T)
-    q[:] = y + np.dot(Pc + np.dot(force, wk.gram[0].T), veh.Z.T)
+    q[:] = y + _rows_dot(veh.Z, Pc + np.dot(force, wk.gram[0].T), dofs, wheels, False)
     if s.correction:
         d[:] = np.dot(force, wk.R) + b_d  # R symmetric
-        q += np.dot(d, veh.Zk.T)
+        q += _rows_dot(veh.Zk, d, dofs, wheels, False)
     else:
         d[:] = 0.0
     if full:
-        q += s.e * s.V * np.dot(P1c + np.dot(force, wk.gram[1].T), veh.Zc.T)
+        q += s.e * s.V * _rows_dot(veh.Zc, P1c + np.dot(force, wk.gram[1].T), dofs, wheels, False)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
