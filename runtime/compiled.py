@@ -406,6 +406,20 @@ def hermite_table(s, h, values, slopes, derivative):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def hermite_form(G, element, basis, i, offset, j):
+    """h_i^T G h_j over the rail DOFs of the elements of wheels i and j: h_j = basis[j, 0:4] (the Hermite
+    values), h_i = basis[i, offset:offset + 4] (offset 4: its x-derivatives)."""
+    p, q = 2 * element[i], 2 * element[j]
+    value = 0.0
+    for a in range(4):
+        t = 0.0
+        for b in range(4):
+            t += G[p + a, q + b] * basis[j, b]
+        value += basis[i, offset + a] * t
+    return value
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _residual(x, trk, wk):
     """wk.R[i, j] = R(x_i, x_j), zero for a wheel off the section. Beam: T(x_i - x_j) - T(x_i + x_j), the
     first term ``trk.difference`` (constant while the wheels move together), the second from the table of T
@@ -433,19 +447,27 @@ def _residual(x, trk, wk):
         return
     for i in range(W):
         for j in range(i, W):
-            value = 0.0
-            if wk.element[i] >= 0 and wk.element[j] >= 0:
-                p, q = 2 * wk.element[i], 2 * wk.element[j]
-                for a in range(4):
-                    t = 0.0
-                    for b in range(4):
-                        t += trk.residual[p + a, q + b] * wk.basis[j, b]
-                    value += wk.basis[i, a] * t
+            on = wk.element[i] >= 0 and wk.element[j] >= 0
+            value = hermite_form(trk.residual, wk.element, wk.basis, i, 0, j) if on else 0.0
             R[i, j] = value
             R[j, i] = value
 
 
 # --- the compatibility step ----------------------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _at_positions(x, trk, s, wk, derivatives, third):
+    """The track at the wheel positions x: the shapes (their x-derivatives with ``derivatives``, the third
+    with ``third``), the residual R, Lambda^-1 Phi and G0 = Phi^T Lambda^-1 Phi."""
+    _shapes(x, trk, derivatives, third, wk)
+    if s.correction:
+        _residual(x, trk, wk)
+    N, W = wk.Phi.shape
+    for n in range(N):
+        for w in range(W):
+            wk.LPhi[n, w] = wk.Phi[n, w] * trk.inv_lam[n]
+    wk.gram[0] = np.dot(wk.Phi.T, wk.LPhi)
+
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _operator(x, veh, trk, s, wk, third):
@@ -454,14 +476,8 @@ def _operator(x, veh, trk, s, wk, third):
     I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
     (runtime.coupling.StructuredStepper)."""
     full = s.e != 0.0
-    _shapes(x, trk, full, third, wk)
-    if s.correction:
-        _residual(x, trk, wk)
-    N, W = wk.Phi.shape
-    for n in range(N):
-        for w in range(W):
-            wk.LPhi[n, w] = wk.Phi[n, w] * trk.inv_lam[n]
-    wk.gram[0] = np.dot(wk.Phi.T, wk.LPhi)
+    _at_positions(x, trk, s, wk, full, third)
+    W = x.size
     system = np.dot(veh.X, wk.gram[0])
     if full:
         wk.gram[1] = np.dot(wk.dPhi.T, wk.LPhi)
@@ -706,14 +722,8 @@ def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, ro
 def _operator_hertz(x, veh, trk, s, wk, third):
     """The shapes (derivatives with ``third``), R, Lambda^-1 Phi and, in wk.system, the flexibility the
     wheels and the rail show to the contact forces in a step, T = X^-1 + Phi^T Lambda^-1 Phi + R."""
-    _shapes(x, trk, third, third, wk)
-    if s.correction:
-        _residual(x, trk, wk)
-    N, W = wk.Phi.shape
-    for n in range(N):
-        for w in range(W):
-            wk.LPhi[n, w] = wk.Phi[n, w] * trk.inv_lam[n]
-    T = veh.Xinv + np.dot(wk.Phi.T, wk.LPhi)
+    _at_positions(x, trk, s, wk, third, third)
+    T = veh.Xinv + wk.gram[0]
     if s.correction:
         T += wk.R
     wk.system[:] = T

@@ -44,7 +44,8 @@ import numpy as np
 
 from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz, _lu_factor,
                               _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs,
-                              _rhs_T, _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_table)
+                              _rhs_T, _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
+                              hermite_table)
 
 # The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
 # (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma,
@@ -105,15 +106,8 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
         return
     for i in range(W):
         for j in range(W):
-            plus = 0.0
-            if wk.element[i] >= 0 and wk.element[j] >= 0:
-                p, q = 2 * wk.element[i], 2 * wk.element[j]
-                for c in range(4):
-                    t = 0.0
-                    for b in range(4):
-                        t += trk.residual[p + c, q + b] * wk.basis[j, b]
-                    plus += wk.basis[i, 4 + c] * t
-            out_plus[i, j] = plus
+            on = wk.element[i] >= 0 and wk.element[j] >= 0
+            out_plus[i, j] = hermite_form(trk.residual, wk.element, wk.basis, i, 4, j) if on else 0.0
             out_minus[i, j] = 0.0
 
 
