@@ -199,21 +199,28 @@ _FAST = {"reassoc", "contract"}
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _block_dot(A, x, out, rows, cols, transpose):
-    """out = A x (or A^T x) for A block diagonal with blocks rows[k]:rows[k+1] x cols[k]:cols[k+1]."""
+def _block_dot_add(A, x, out, rows, cols, transpose, scale):
+    """out += scale A x (or scale A^T x) for A block diagonal with blocks rows[k]:rows[k+1] x cols[k]:cols[k+1]."""
     for k in range(rows.size - 1):
         if transpose:
             for j in range(cols[k], cols[k + 1]):
                 t = 0.0
                 for i in range(rows[k], rows[k + 1]):
                     t += A[i, j] * x[i]
-                out[j] = t
+                out[j] += scale * t
         else:
             for i in range(rows[k], rows[k + 1]):
                 t = 0.0
                 for j in range(cols[k], cols[k + 1]):
                     t += A[i, j] * x[j]
-                out[i] = t
+                out[i] += scale * t
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _block_dot(A, x, out, rows, cols, transpose):
+    """out = A x (or A^T x) for A block diagonal (_block_dot_add)."""
+    out[:] = 0.0
+    _block_dot_add(A, x, out, rows, cols, transpose, 1.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)

@@ -42,9 +42,9 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz, _lu_factor,
-                              _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs,
-                              _rhs_T, _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
+from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _block_dot_add, _eliminate_hertz, _finish_hertz,
+                              _lu_factor, _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz,
+                              _rhs, _rhs_T, _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
                               hermite_table)
 
 # The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
@@ -214,24 +214,6 @@ def _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A):
             L_A[n] += alpha * loaded[0, n] + b * loaded[1, n] + gamma * loaded[2, n]
     if np.any(dirs.dx0[j] != 0.0):
         L_A += np.dot(wk.dPhi, dirs.dx0[j] * P)
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _block_dot_add(A, x, out, rows, cols, transpose, scale):
-    """out += scale A x (or scale A^T x), A block diagonal as in compiled._block_dot."""
-    for k in range(rows.size - 1):
-        if transpose:
-            for j in range(cols[k], cols[k + 1]):
-                t = 0.0
-                for i in range(rows[k], rows[k + 1]):
-                    t += A[i, j] * x[i]
-                out[j] += scale * t
-        else:
-            for i in range(rows[k], rows[k + 1]):
-                t = 0.0
-                for j in range(cols[k], cols[k + 1]):
-                    t += A[i, j] * x[j]
-                out[i] += scale * t
 
 
 @numba.njit(cache=True, fastmath=_FAST)
