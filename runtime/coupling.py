@@ -364,7 +364,7 @@ class StructuredStepper(Stepper):
         if self.coupling.contact is not None:
             return self._hertz_step(t_new, u, v, a)
         c, tr, nm = self.coupling, self.coupling.train, self.newmark
-        nq, V, e = c.nq, tr.speed, c.convective
+        V, e = tr.speed, c.convective
         a1 = nm.coefficients[1]
         m, c1, k1 = tr.wheel_mass, tr.wheel_damping, tr.wheel_stiffness
         k = c.kinematics(t_new)

@@ -125,7 +125,6 @@ class Sweeps:
         from runtime.coupling import StructuredStepper
         from runtime.simulation import build
 
-        _refuse_undifferentiated(sc)
         self.sc, self.params, self.show = sc, params, show
         self.coupling, self.newmark = build(sc)
         c = self.coupling
@@ -397,12 +396,12 @@ class Sweeps:
         return J[self.entries], grad
 
 
-def _refuse_undifferentiated(sc, dirs=None) -> None:
+def _refuse_undifferentiated(sc, dirs) -> None:
     """What the sweeps do not differentiate, refused with the key and the fix."""
     from runtime.tracks.beam import BeamTrack
 
     c = Collector(sc.source)
-    if dirs is not None and dirs.moving and sc.formulation == "full" and not isinstance(sc.track, BeamTrack):
+    if dirs.moving and sc.formulation == "full" and not isinstance(sc.track, BeamTrack):
         c.add("--wrt", "a parameter that moves the wheels (the speed, an offset) on the FE track with the full "
               "formulation: the rail's curvature Phi'' is discontinuous at the FE nodes, so the results jump where a "
               "wheel's passage over a node moves across a time step, and have no derivative there",

@@ -244,12 +244,12 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
             slopes_minus, plus_k, plus_w, L_q, L_w, L_A, L_d, dR):
     """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
     in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP. dR is filled when the residual moves."""
-    N, W = trk.Lam.size, x.size
+    N = trk.Lam.size
     V, e, dV = s.V, s.e, dirs.dV[j]
     alpha, beta, gamma = dirs.shape[j, 0], dirs.shape[j, 1], dirs.shape[j, 2]
     dx = dirs.dx0[j] + t * dV
     moves = _moves(dirs, j)
-    t_w, t_q = np.empty(W), np.empty(nq)
+    t_q = np.empty(nq)
     L_q[:] = 0.0
     L_w[:] = 0.0
     if moves or alpha != 0.0 or beta != 0.0 or gamma != 0.0:  # the wheels' kinematics move
@@ -285,10 +285,13 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y):
-    """y = [car-body accelerations | unloading rates (P_s - P)/P_s | rail deflections Phi_p^T A + R_p P]."""
+def _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y):
+    """y = [car-body accelerations | unloading rates (P_s - P)/P_s | rail deflections Phi_p^T A + R_p P] at a
+    state with the wheels at x; with the correction R_p and its slopes S_p first (_probe_residual)."""
     nv, W = carbody.size, P.size
     N = probes.Phi.shape[0]
+    if s.correction:
+        _probe_residual(x, trk, wk, probes, R_p, S_p)
     for k in range(nv):
         y[k] = a[carbody[k]]
     for w in range(W):
@@ -338,10 +341,7 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
         L = loads[j]
         _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, loaded, slopes_plus,
                 slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
-    R_p[:] = 0.0
-    if s.correction:
-        _probe_residual(x, trk, wk, probes, R_p, S_p)
-    _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y)
+    _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -407,9 +407,7 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
         if row < rows.size and rows[row] == i:
             _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
             _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
-            if s.correction:
-                _probe_residual(x, trk, wk, probes, R_p, S_p)
-            _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, signals[row])
+            _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1
     return -1
 
@@ -603,10 +601,7 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
         L = loads[j]
         _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
                       slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
-    R_p[:] = 0.0
-    if s.correction:
-        _probe_residual(x, trk, wk, probes, R_p, S_p)
-    _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, y)
+    _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -641,7 +636,7 @@ def _tangent_hertz(veh, trk, s, wk, nq, du, dv, da, L, D, lu, pivots, new):
 @numba.njit(cache=True, fastmath=_FAST)
 def _rhs_hertz_T(veh, trk, s, f_bar, fz_bar, bA_bar, nq, u_bar, v_bar, a_bar):
     """The transpose of compiled._rhs_hertz, added to (u_bar, v_bar, a_bar) (q, A and z entries)."""
-    N, W = bA_bar.size, fz_bar.size
+    W = fz_bar.size
     mu_q, cu_q, t_q, t_w = np.empty(nq), np.empty(nq), np.empty(nq), np.empty(W)
     _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, False)
     _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, False)
@@ -729,9 +724,7 @@ def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s,
         if states.shape[0] == times.size:
             states[i, 0], states[i, 1], states[i, 2] = u, v, a
         if row < rows.size and rows[row] == i:
-            if s.correction:
-                _probe_residual(x, trk, wk, probes, R_p, S_p)
-            _signals(veh, s, wk, probes, carbody, u, a, nq, P, R_p, signals[row])
+            _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1
     return -1
 

@@ -21,7 +21,6 @@ import pytest
 import sympy as sp
 
 import generated
-import modelgen
 from modelgen import derivation, emit, topology
 from modelgen.errors import InputError
 from runtime import cli, vehicles

@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from modelgen.errors import InputError
@@ -238,7 +237,6 @@ def test_geometry_and_numbers_of_overrides(tmp_path, override, words):
     path = tmp_path / "s.toml"
     path.write_text(short() + f"\n[parameters]\n{override}\n")
     refused(vtsgen("simulate", path, "--quiet"), "parameters.", words)
-    data = scenario.load(path).data if False else None  # noqa: F841 - the sweep's pre-check goes through the same
     out = tmp_path / "sweep"
     refused(vtsgen("sweep", path, "--vary", "train.speed_kmh=200,250", "--out", out), words)
     assert not out.exists()
