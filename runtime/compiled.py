@@ -35,6 +35,9 @@ from pathlib import Path
 
 import numba
 import numpy as np
+import scipy.linalg
+from numba.core import types
+from numba.experimental import structref
 
 from modelgen.errors import SimulationError
 from runtime.contact import MAX_ITERATIONS, solve_compression
@@ -43,18 +46,92 @@ from runtime.coupling import StructuredStepper, contact_tolerance
 SINE, HERMITE = 0, 1
 TINY = 1e-200  # flushed to zero (see _newmark_update)
 
-# The constants of a run (Numba takes named tuples of arrays and numbers). Vehicle matrices are block
-# diagonal by car: ``dofs`` and ``wheels`` hold the offsets of each car's entries (runtime.compiled._offsets).
-Vehicle = namedtuple("Vehicle", ["Sinv", "Z", "Zc", "Zk", "Gq", "X", "Xinv", "Xd", "X2", "Mu", "Mv", "Ma", "M", "C",
-                                 "K", "Kc", "Cc", "m", "c1", "k1", "Ps", "x0", "dofs", "wheels"])
-Track = namedtuple("Track", ["kind", "params", "nodes", "values", "slopes", "residual", "difference", "D", "Lam",
-                             "inv_lam"])
-Step = namedtuple("Step", ["V", "e", "a0", "a1", "a2", "a3", "a4", "a5", "dt", "gamma", "correction"])
-# per-step arrays: shapes and their x-derivatives at the wheels, Lambda^-1 Phi, R, the W x W system (LU in
-# place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values, x-derivatives),
-# and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1)
-Work = namedtuple("Work", ["Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "R", "system", "pivots", "element", "basis",
-                           "scratch", "gram"])
+class _FieldsType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(t)) for name, t in fields)
+
+
+class _Fields(structref.StructRefProxy):
+    """Named arrays handed to compiled code as one reference: a named tuple of arrays is handed over as each of
+    its arrays, and each of them is reference-counted at every call of a compiled function that takes it, which
+    for the run's dozens of arrays cost more than the small products of a step. Read from Python as attributes;
+    compiled code reads and writes the same arrays."""
+
+    fields: tuple = ()
+
+    def __new__(cls, **values):
+        instance = cls.construct(*(values[name] for name in cls.fields))
+        instance._values = values
+        return instance
+
+    def __getattr__(self, name):
+        try:
+            return self.__dict__["_values"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+@structref.register
+class _VehicleType(_FieldsType):
+    pass
+
+
+@structref.register
+class _TrackType(_FieldsType):
+    pass
+
+
+@structref.register
+class _WorkType(_FieldsType):
+    pass
+
+
+class Vehicle(_Fields):
+    """The vehicle's constants of a run. Its matrices are block diagonal by car: ``dofs`` and ``wheels`` hold the
+    offsets of each car's entries (runtime.compiled._offsets)."""
+
+    fields = ("Sinv", "Z", "Zc", "Zk", "Gq", "X", "Xinv", "Xd", "X2", "Mu", "Mv", "Ma", "M", "C", "K", "Kc", "Cc", "m",
+              "c1", "k1", "Ps", "x0", "dofs", "wheels")
+
+
+class Track(_Fields):
+    """The track's constants of a run (TrackKernel, the beam residual's T(x_i - x_j), the modal damping D,
+    Lambda and 1 / Lambda)."""
+
+    fields = ("kind", "params", "nodes", "values", "slopes", "residual", "difference", "D", "Lam", "inv_lam")
+
+
+class Work(_Fields):
+    """Per-step arrays: shapes and their x-derivatives at the wheels, Lambda^-1 Phi, R, the W x W system (factors
+    in place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values,
+    x-derivatives), scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
+    (k = 0, 1)."""
+
+    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "R", "system", "pivots", "element", "basis", "scratch", "gram")
+
+
+for _proxy, _type in ((Vehicle, _VehicleType), (Track, _TrackType), (Work, _WorkType)):
+    structref.define_proxy(_proxy, _type, _proxy.fields)
+
+
+@numba.njit(cache=True)
+def _new_vehicle(*values):
+    return Vehicle(*values)
+
+
+@numba.njit(cache=True)
+def _new_track(*values):
+    return Track(*values)
+
+
+@numba.njit(cache=True)
+def _new_work(*values):
+    return Work(*values)
+
+
+Vehicle.construct, Track.construct, Work.construct = (staticmethod(f) for f in (_new_vehicle, _new_track, _new_work))
+# ``symmetric``: the W x W system is taken in its symmetric form (_operator)
+Step = namedtuple("Step", ["V", "e", "a0", "a1", "a2", "a3", "a4", "a5", "dt", "gamma", "correction", "symmetric"])
 
 
 @dataclass(frozen=True)
@@ -99,10 +176,17 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
     a0, a1, a2, a3, a4, a5 = nm.coefficients
     f = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
     hertz = coupling.contact is not None
+    symmetric, Xinv = False, getattr(stepper, "Xinv", None)
+    if not hertz and coupling.convective == 0.0 and not coupling.correction:
+        try:  # X is the Schur complement of the vehicle's effective matrix on its wheels: positive definite
+            Xinv = scipy.linalg.cho_solve(scipy.linalg.cho_factor(stepper.X), np.eye(coupling.W))
+            symmetric = True
+        except np.linalg.LinAlgError:
+            pass
     # M (a0 u + a2 v + a3 a) + C (a1 u + a4 v + a5 a) = Mu u + Mv v + Ma a
     vehicle = Vehicle(
         Sinv=f(np.linalg.inv(tr.K + a0 * tr.M + a1 * tr.C)), Z=f(stepper.Z), Zc=f(stepper.Zc), Zk=f(stepper.Zk),
-        Gq=f(stepper.Gq), X=f(stepper.X), Xinv=f(stepper.Xinv if hertz else np.zeros_like(stepper.X)),
+        Gq=f(stepper.Gq), X=f(stepper.X), Xinv=f(Xinv if Xinv is not None else np.zeros_like(stepper.X)),
         Xd=f(stepper.Xd), X2=f(np.diag(V * tr.wheel_damping + 2 * V * a1 * tr.wheel_mass) - V * stepper.H2),
         Mu=f(a0 * tr.M + a1 * tr.C), Mv=f(a2 * tr.M + a4 * tr.C), Ma=f(a3 * tr.M + a5 * tr.C), M=f(tr.M), C=f(tr.C),
         K=f(tr.K), Kc=f(tr.Kc), Cc=f(tr.Cc), m=f(tr.wheel_mass), c1=f(tr.wheel_damping), k1=f(tr.wheel_stiffness),
@@ -113,17 +197,18 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
 
         difference = periodic_hermite(tr.x0[:, None] - tr.x0[None, :], kernel.params[2], *kernel.residual,
                                       kernel.params[3])
-    track = Track(kernel.kind, kernel.params, kernel.nodes, kernel.values, kernel.slopes, kernel.residual,
-                  f(difference), f(stepper.D), f(stepper.Lam), f(1.0 / stepper.Lam))
+    track = Track(kind=kernel.kind, params=kernel.params, nodes=kernel.nodes, values=kernel.values,
+                  slopes=kernel.slopes, residual=kernel.residual, difference=f(difference), D=f(stepper.D),
+                  Lam=f(stepper.Lam), inv_lam=f(1.0 / stepper.Lam))
     step = Step(float(V), float(coupling.convective), *map(float, nm.coefficients), float(nm.dt), float(nm.gamma),
-                float(coupling.correction))
+                float(coupling.correction), float(symmetric))
     return vehicle, track, step
 
 
 def work(N: int, W: int) -> Work:
-    return Work(np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)), np.zeros((N, W)),
-                np.zeros((W, W)), np.zeros((W, W)), np.zeros(W, dtype=np.int64), np.full(W, -1),
-                np.zeros((W, 8)), np.zeros((6, W)), np.zeros((2, W, W)))
+    arrays = {name: np.zeros((N, W)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi")}
+    return Work(**arrays, R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
+                element=np.full(W, -1), basis=np.zeros((W, 8)), scratch=np.zeros((6, W)), gram=np.zeros((2, W, W)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -199,28 +284,28 @@ _FAST = {"reassoc", "contract"}
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _block_dot_add(A, x, out, rows, cols, transpose, scale):
-    """out += scale A x (or scale A^T x) for A block diagonal with blocks rows[k]:rows[k+1] x cols[k]:cols[k+1]."""
+def _block_dot(A, x, out, rows, cols, transpose, scale=1.0, add=False):
+    """out = scale A x (or scale A^T x), or out += that with ``add``, for A block diagonal with blocks
+    rows[k]:rows[k+1] x cols[k]:cols[k+1]."""
     for k in range(rows.size - 1):
         if transpose:
             for j in range(cols[k], cols[k + 1]):
                 t = 0.0
                 for i in range(rows[k], rows[k + 1]):
                     t += A[i, j] * x[i]
-                out[j] += scale * t
+                if add:
+                    out[j] += scale * t
+                else:
+                    out[j] = scale * t
         else:
             for i in range(rows[k], rows[k + 1]):
                 t = 0.0
                 for j in range(cols[k], cols[k + 1]):
                     t += A[i, j] * x[j]
-                out[i] += scale * t
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _block_dot(A, x, out, rows, cols, transpose):
-    """out = A x (or A^T x) for A block diagonal (_block_dot_add)."""
-    out[:] = 0.0
-    _block_dot_add(A, x, out, rows, cols, transpose, 1.0)
+                if add:
+                    out[i] += scale * t
+                else:
+                    out[i] = scale * t
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -311,6 +396,40 @@ def _lu_solve_rows(A, pivots, X):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _cholesky_factor(A):
+    """A = L L^T in place for A symmetric positive definite: L in the lower triangle (rows contiguous, so that
+    the inner sums vectorise)."""
+    n = A.shape[0]
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= A[j, k] * A[j, k]
+        d = np.sqrt(d)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _cholesky_solve(L, b):
+    """b overwritten by (L L^T)^-1 b, L from _cholesky_factor."""
+    n = b.size
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * b[k]
+        b[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * b[k]
+        b[i] = t / L[i, i]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _lu_solve_transposed(A, pivots, b):
     """x = A^-T b from the factors of _lu_factor (A^T = U^T L^T P); b is overwritten and returned."""
     n = b.size
@@ -339,7 +458,7 @@ def _shapes(x, trk, derivatives, third, wk):
     0 <= x <= length. The sine recurrence runs over the modes with the wheels innermost (vectorised). For
     Hermite shapes each wheel's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1,
     theta_e+1, then their x-derivatives) go to ``wk.element`` and ``wk.basis``."""
-    Phi, dPhi, ddPhi, d3Phi = wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi
+    Phi, dPhi, ddPhi, d3Phi, element, basis = wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi, wk.element, wk.basis
     N, W = Phi.shape
     params = trk.params
     length = params[1]
@@ -374,8 +493,8 @@ def _shapes(x, trk, derivatives, third, wk):
             dPhi[:, w] = 0.0
             ddPhi[:, w] = 0.0
             d3Phi[:, w] = 0.0
-            wk.basis[w] = 0.0
-            wk.element[w] = -1
+            basis[w] = 0.0
+            element[w] = -1
             continue
         e = min(max(np.searchsorted(nodes, x[w], side="right") - 1, 0), nodes.size - 2)
         h = nodes[e + 1] - nodes[e]
@@ -383,8 +502,8 @@ def _shapes(x, trk, derivatives, third, wk):
         h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
         d00, d10, d01, d11 = (6 * t**2 - 6 * t) / h, 3 * t**2 - 4 * t + 1, (-6 * t**2 + 6 * t) / h, 3 * t**2 - 2 * t
         e00, e10, e01, e11 = (12 * t - 6) / h**2, (6 * t - 4) / h, (-12 * t + 6) / h**2, (6 * t - 2) / h
-        wk.element[w] = e
-        b = wk.basis[w]
+        element[w] = e
+        b = basis[w]
         b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7] = h00, h10 * h, h01, h11 * h, d00, d10, d01, d11
         for n in range(N):
             a0, b0, a1, b1 = values[e, n], slopes[e, n], values[e + 1, n], slopes[e + 1, n]
@@ -432,11 +551,11 @@ def _residual(x, trk, wk):
     first term ``trk.difference`` (constant while the wheels move together), the second from the table of T
     (hermite_table, inlined); Hermite track: h_i^T G h_j, G the rail DOFs' residual flexibility and h_w the
     basis of wheel w."""
-    R = wk.R
+    R, element, basis, difference, residual = wk.R, wk.element, wk.basis, trk.difference, trk.residual
     W = x.size
     if trk.kind == SINE:
         length, h = trk.params[1], trk.params[2]
-        values, slopes = trk.residual[0], trk.residual[1]
+        values, slopes = residual[0], residual[1]
         inv_h, top = 1.0 / h, values.size - 2
         for i in range(W):
             for j in range(i, W):
@@ -447,15 +566,15 @@ def _residual(x, trk, wk):
                     t = u - k
                     t2 = t * t
                     t3 = t2 * t
-                    value = trk.difference[i, j] - ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
+                    value = difference[i, j] - ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
                                                     + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
                 R[i, j] = value
                 R[j, i] = value
         return
     for i in range(W):
         for j in range(i, W):
-            on = wk.element[i] >= 0 and wk.element[j] >= 0
-            value = hermite_form(trk.residual, wk.element, wk.basis, i, 0, j) if on else 0.0
+            on = element[i] >= 0 and element[j] >= 0
+            value = hermite_form(residual, element, basis, i, 0, j) if on else 0.0
             R[i, j] = value
             R[j, i] = value
 
@@ -469,10 +588,11 @@ def _at_positions(x, trk, s, wk, derivatives, third):
     _shapes(x, trk, derivatives, third, wk)
     if s.correction:
         _residual(x, trk, wk)
-    N, W = wk.Phi.shape
+    Phi, LPhi, inv_lam = wk.Phi, wk.LPhi, trk.inv_lam
+    N, W = Phi.shape
     for n in range(N):
         for w in range(W):
-            wk.LPhi[n, w] = wk.Phi[n, w] * trk.inv_lam[n]
+            LPhi[n, w] = Phi[n, w] * inv_lam[n]
     wk.gram[0] = np.dot(wk.Phi.T, wk.LPhi)
 
 
@@ -480,11 +600,16 @@ def _at_positions(x, trk, s, wk, derivatives, third):
 def _operator(x, veh, trk, s, wk, third):
     """Everything the solve needs at the wheel positions x: the shapes (with their derivatives in the full
     formulation, and Phi''' with ``third``), R, Lambda^-1 Phi, and the LU factors of the W x W system
-    I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
-    (runtime.coupling.StructuredStepper)."""
+    M_z = I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
+    (runtime.coupling.StructuredStepper). In the paper's formulation without the correction (``s.symmetric``),
+    M_z = X H with H = X^-1 + G0 symmetric positive definite: the Cholesky factor of H instead."""
     full = s.e != 0.0
     _at_positions(x, trk, s, wk, full, third)
     W = x.size
+    if s.symmetric:
+        wk.system[:] = veh.Xinv + wk.gram[0]
+        _cholesky_factor(wk.system)
+        return
     system = np.dot(veh.X, wk.gram[0])
     if full:
         wk.gram[1] = np.dot(wk.dPhi.T, wk.LPhi)
@@ -508,14 +633,14 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
 
     for B states at once: u, v, a (B, size), f_q (B, nq), w (B, W), b_A (B, N) (the primal B = 1, the tangent
     directions B = P, so that the products with the shapes are matrix products)."""
-    B, N = u.shape[0], trk.Lam.size
+    B, N, D = u.shape[0], trk.Lam.size, trk.D
     modal = np.empty((2 * B, N))  # mu_A of each state, then cu_A of each
     for b in range(B):
         for n in range(N):
             un, vn, an = u[b, nq + n], v[b, nq + n], a[b, nq + n]
             modal[b, n] = s.a0 * un + s.a2 * vn + s.a3 * an
             modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
-            b_A[b, n] = modal[b, n] + trk.D[n] * modal[B + b, n]
+            b_A[b, n] = modal[b, n] + D[n] * modal[B + b, n]
     at_wheels = np.dot(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
     dofs, wheels = veh.dofs, veh.wheels
     uq, vq, aq = u[:, :nq], v[:, :nq], a[:, :nq]
@@ -525,6 +650,28 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
                                                                         dofs, wheels, True)
     if s.e != 0.0:
         w += 2.0 * s.V * veh.m * np.dot(modal[B:], wk.dPhi)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _system_solve(veh, s, wk, X, transposed):
+    """Each row x of X (B, W) overwritten by M_z^-1 x (M_z^-T x with ``transposed``), M_z the W x W system of
+    _operator from its factors: LU, or with ``s.symmetric`` M_z^-1 = H^-1 X^-1 and M_z^-T = X^-1 H^-1."""
+    if not s.symmetric:
+        if transposed:
+            for b in range(X.shape[0]):
+                _lu_solve_transposed(wk.system, wk.pivots, X[b])
+        else:
+            _lu_solve_rows(wk.system, wk.pivots, X)
+        return
+    t = np.empty(X.shape[1])
+    for b in range(X.shape[0]):
+        if transposed:
+            _cholesky_solve(wk.system, X[b])
+            _block_dot(veh.Xinv, X[b], t, veh.wheels, veh.wheels, False)
+        else:
+            _block_dot(veh.Xinv, X[b], t, veh.wheels, veh.wheels, False)
+            _cholesky_solve(wk.system, t)
+        X[b] = t
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -550,7 +697,7 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         force -= np.dot(P1c, veh.X2.T) + (s.V * s.V * veh.m) * np.dot(c, wk.ddPhi)
     if s.correction:
         force -= np.dot(b_d, veh.Xd.T)
-    _lu_solve_rows(wk.system, wk.pivots, force)
+    _system_solve(veh, s, wk, force, False)
     A[:] = c + np.dot(force, wk.LPhi.T)
     q[:] = y + _rows_dot(veh.Z, Pc + np.dot(force, wk.gram[0].T), dofs, wheels, False)
     if s.correction:
@@ -601,7 +748,7 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
         at1_bar = s.e * s.V * t_w
         c_bar += np.dot(wk.dPhi, at1_bar)
         force_bar += np.dot(at1_bar, wk.gram[1])
-    _lu_solve_transposed(wk.system, wk.pivots, force_bar)  # M_z P = P_k - (X Phi^T c + ... + Xd b_d)
+    _system_solve(veh, s, wk, force_bar.reshape((1, W)), True)  # M_z P = P_k - (X Phi^T c + ... + Xd b_d)
     Pk_bar = force_bar.copy()
     c_bar -= np.dot(wk.Phi, np.dot(veh.X.T, force_bar))
     if full:
@@ -741,17 +888,17 @@ def _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A):
     """M mu + C cu with the wheels as DOFs, u = [q; A; z; delta] (runtime.coupling, Hertz):
 
         f_q = M mu_q + C cu_q - Cc cu_z,  f_z = m mu_z + c1 cu_z - Cc^T cu_q,  b_A = mu_A + D cu_A"""
-    N, W = trk.Lam.size, f_z.size
+    N, W, D, m, c1 = trk.Lam.size, f_z.size, trk.D, veh.m, veh.c1
     for n in range(N):
         j = nq + n
-        b_A[n] = s.a0 * u[j] + s.a2 * v[j] + s.a3 * a[j] + trk.D[n] * (s.a1 * u[j] + s.a4 * v[j] + s.a5 * a[j])
+        b_A[n] = s.a0 * u[j] + s.a2 * v[j] + s.a3 * a[j] + D[n] * (s.a1 * u[j] + s.a4 * v[j] + s.a5 * a[j])
     cu_q, cu_z, t_q = np.empty(nq), np.empty(W), np.empty(nq)
     for k in range(nq):
         cu_q[k] = s.a1 * u[k] + s.a4 * v[k] + s.a5 * a[k]
     for w in range(W):
         j = nq + N + w
         cu_z[w] = s.a1 * u[j] + s.a4 * v[j] + s.a5 * a[j]
-        f_z[w] = veh.m[w] * (s.a0 * u[j] + s.a2 * v[j] + s.a3 * a[j]) + veh.c1[w] * cu_z[w]
+        f_z[w] = m[w] * (s.a0 * u[j] + s.a2 * v[j] + s.a3 * a[j]) + c1[w] * cu_z[w]
     _block_dot(veh.Mu, u, f_q, veh.dofs, veh.dofs, False)
     _block_dot(veh.Mv, v, t_q, veh.dofs, veh.dofs, False)
     f_q += t_q
@@ -773,8 +920,9 @@ def _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b):
     t_w = np.empty(W)
     _block_dot(veh.Gq, y, t_w, veh.dofs, veh.wheels, True)
     _block_dot(veh.Xinv, f_z + t_w, z_k, veh.wheels, veh.wheels, False)
+    inv_lam = trk.inv_lam
     for n in range(b_A.size):
-        L_b[n] = b_A[n] * trk.inv_lam[n]
+        L_b[n] = b_A[n] * inv_lam[n]
     return np.dot(L_b, wk.Phi)
 
 

@@ -42,7 +42,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _block_dot_add, _eliminate_hertz, _finish_hertz,
+from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz,
                               _lu_factor, _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz,
                               _rhs, _rhs_T, _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
                               hermite_table)
@@ -104,10 +104,11 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
                 out_plus[i, j], out_plus[j, i] = plus, plus
                 out_minus[i, j], out_minus[j, i] = minus, -minus
         return
+    element, basis, residual = wk.element, wk.basis, trk.residual
     for i in range(W):
         for j in range(W):
-            on = wk.element[i] >= 0 and wk.element[j] >= 0
-            out_plus[i, j] = hermite_form(trk.residual, wk.element, wk.basis, i, 4, j) if on else 0.0
+            on = element[i] >= 0 and element[j] >= 0
+            out_plus[i, j] = hermite_form(residual, element, basis, i, 4, j) if on else 0.0
             out_minus[i, j] = 0.0
 
 
@@ -146,7 +147,7 @@ def _probe_residual(x, trk, wk, probes, R_p, S_p):
     R = T(x_p - x_w) - T(x_p + x_w), S_p = (sign(x_p - x_w) T'(|x_p - x_w|), T'(x_p + x_w)); Hermite track,
     S_p[p, w, 0] = dR/dx_w."""
     npr, W = R_p.shape
-    length = trk.params[1]
+    length, residual, element, basis = trk.params[1], trk.residual, wk.element, wk.basis
     for p in range(npr):
         xp = probes.x[p]
         for w in range(W):
@@ -159,13 +160,13 @@ def _probe_residual(x, trk, wk, probes, R_p, S_p):
                              - hermite_table(plus, h, values, slopes, False))
                     minus_slope = np.sign(minus) * hermite_table(abs(minus), h, values, slopes, True)
                     plus_slope = hermite_table(plus, h, values, slopes, True)
-            elif wk.element[w] >= 0 and probes.element[p] >= 0:
-                q, e = 2 * probes.element[p], 2 * wk.element[w]
+            elif element[w] >= 0 and probes.element[p] >= 0:
+                q, e = 2 * probes.element[p], 2 * element[w]
                 for c in range(4):
                     t, dt = 0.0, 0.0
                     for b in range(4):
-                        t += trk.residual[q + c, e + b] * wk.basis[w, b]
-                        dt += trk.residual[q + c, e + b] * wk.basis[w, 4 + b]
+                        t += residual[q + c, e + b] * basis[w, b]
+                        dt += residual[q + c, e + b] * basis[w, 4 + b]
                     value += probes.basis[p, c] * t
                     minus_slope += probes.basis[p, c] * dt
             R_p[p, w] = value
@@ -226,17 +227,17 @@ def _vehicle_load(veh, dirs, j, q, vq, aq, z, zd, zdd, L_q, L_w):
     for w in range(z.size):
         L_w[w] += dirs.dPs[j, w] - dirs.dk1[j, w] * z[w] - dirs.dc1[j, w] * zd[w] - dirs.dm[j, w] * zdd[w]
     if nz[0]:
-        _block_dot_add(dirs.dM[j], aq, L_q, dofs, dofs, False, -1.0)
+        _block_dot(dirs.dM[j], aq, L_q, dofs, dofs, False, -1.0, True)
     if nz[1]:
-        _block_dot_add(dirs.dC[j], vq, L_q, dofs, dofs, False, -1.0)
+        _block_dot(dirs.dC[j], vq, L_q, dofs, dofs, False, -1.0, True)
     if nz[2]:
-        _block_dot_add(dirs.dK[j], q, L_q, dofs, dofs, False, -1.0)
+        _block_dot(dirs.dK[j], q, L_q, dofs, dofs, False, -1.0, True)
     if nz[3]:
-        _block_dot_add(dirs.dKc[j], q, L_w, dofs, wheels, True, 1.0)
-        _block_dot_add(dirs.dKc[j], z, L_q, dofs, wheels, False, 1.0)
+        _block_dot(dirs.dKc[j], q, L_w, dofs, wheels, True, 1.0, True)
+        _block_dot(dirs.dKc[j], z, L_q, dofs, wheels, False, 1.0, True)
     if nz[4]:
-        _block_dot_add(dirs.dCc[j], vq, L_w, dofs, wheels, True, 1.0)
-        _block_dot_add(dirs.dCc[j], zd, L_q, dofs, wheels, False, 1.0)
+        _block_dot(dirs.dCc[j], vq, L_w, dofs, wheels, True, 1.0, True)
+        _block_dot(dirs.dCc[j], zd, L_q, dofs, wheels, False, 1.0, True)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -607,10 +608,10 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
 @numba.njit(cache=True, fastmath=_FAST)
 def _contact_factor(wk, D, lu, pivots):
     """The LU factors of I + T D, the contact's part of the tangent step (T = wk.system, the step's flexibility)."""
-    W = D.size
+    W, system = D.size, wk.system
     for i in range(W):
         for k in range(W):
-            lu[i, k] = wk.system[i, k] * D[k] + (1.0 if i == k else 0.0)
+            lu[i, k] = system[i, k] * D[k] + (1.0 if i == k else 0.0)
     _lu_factor(lu, pivots)
 
 
