@@ -309,6 +309,18 @@ def _block_dot(A, x, out, rows, cols, transpose, scale=1.0, add=False):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _block_matmul_add(A, G, out, blocks):
+    """out += A G for A square and block diagonal with blocks blocks[k]:blocks[k+1] (rows and columns)."""
+    n = G.shape[1]
+    for k in range(blocks.size - 1):
+        for i in range(blocks[k], blocks[k + 1]):
+            for j in range(blocks[k], blocks[k + 1]):
+                f = A[i, j]
+                for c in range(n):
+                    out[i, c] += f * G[j, c]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _rows_dot(A, X, rows, cols, transpose):
     """Each row x of X times A (A x, or A^T x), A block diagonal as in _block_dot: by blocks for one or two
     rows, as one dense matrix product for more (faster at these sizes)."""
@@ -610,17 +622,22 @@ def _operator(x, veh, trk, s, wk, third):
         wk.system[:] = veh.Xinv + wk.gram[0]
         _cholesky_factor(wk.system)
         return
-    system = np.dot(veh.X, wk.gram[0])
+    system, wheels = wk.system, veh.wheels
+    system[:] = 0.0
+    for w in range(W):
+        system[w, w] = 1.0
+    _block_matmul_add(veh.X, wk.gram[0], system, wheels)
     if full:
         wk.gram[1] = np.dot(wk.dPhi.T, wk.LPhi)
-        system += np.dot(veh.X2, wk.gram[1])
-        system += (s.V * s.V * veh.m)[:, None] * np.dot(wk.ddPhi.T, wk.LPhi)
+        _block_matmul_add(veh.X2, wk.gram[1], system, wheels)
+        G2, m = np.dot(wk.ddPhi.T, wk.LPhi), veh.m
+        for i in range(W):
+            f = s.V * s.V * m[i]
+            for j in range(W):
+                system[i, j] += f * G2[i, j]
     if s.correction:
-        system += np.dot(veh.Xd, wk.R)
-    for w in range(W):
-        system[w, w] += 1.0
-    wk.system[:] = system
-    _lu_factor(wk.system, wk.pivots)
+        _block_matmul_add(veh.Xd, wk.R, system, wheels)
+    _lu_factor(system, wk.pivots)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
