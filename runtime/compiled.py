@@ -168,7 +168,7 @@ def track_kernel(track, correction: bool = True) -> TrackKernel | None:
 
 
 def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicle, Track, Step]:
-    """The named tuples of a run, from the factors of a StructuredStepper."""
+    """The constants of a run (Vehicle, Track, Step), from the factors of a StructuredStepper."""
     kernel = track_kernel(coupling.track, coupling.correction)
     if kernel is None:
         raise TypeError(f"no compiled shapes for {type(coupling.track).__name__}")
