@@ -116,7 +116,9 @@ def test_forward_and_reverse_give_the_same_gradient(formulation, initial, correc
     assert np.allclose(flat(forward, "value"), flat(reverse, "value"), rtol=1e-9, atol=0)  # two kernels' roundings
     for name in KINDS.values():
         f, r = flat(forward, "gradient", name), flat(reverse, "gradient", name)
-        assert np.abs(f - r).max() <= 1e-9 * np.abs(f).max(), name
+        # the same derivative through two kernels: equal to their roundings, amplified by the W x W system's
+        # conditioning (1.2e-9 seen with the full formulation and the static start); a wrong transpose is O(1)
+        assert np.abs(f - r).max() <= 1e-8 * np.abs(f).max(), name
 
 
 @pytest.mark.parametrize("kind", ["none", "psd", "file", "dip"])
