@@ -40,7 +40,7 @@ from numba.core import types
 from numba.experimental import structref
 
 from modelgen.errors import SimulationError
-from runtime.contact import MAX_ITERATIONS, solve_compression
+from runtime.contact import MAX_ITERATIONS, cholesky, solve_compression
 from runtime.coupling import StructuredStepper, contact_tolerance
 
 SINE, HERMITE = 0, 1
@@ -408,26 +408,8 @@ def _lu_solve_rows(A, pivots, X):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _cholesky_factor(A):
-    """A = L L^T in place for A symmetric positive definite: L in the lower triangle (rows contiguous, so that
-    the inner sums vectorise)."""
-    n = A.shape[0]
-    for j in range(n):
-        d = A[j, j]
-        for k in range(j):
-            d -= A[j, k] * A[j, k]
-        d = np.sqrt(d)
-        A[j, j] = d
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= A[i, k] * A[j, k]
-            A[i, j] = t / d
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _cholesky_solve(L, b):
-    """b overwritten by (L L^T)^-1 b, L from _cholesky_factor."""
+    """b overwritten by (L L^T)^-1 b, L from runtime.contact.cholesky."""
     n = b.size
     for i in range(n):
         t = b[i]
@@ -620,7 +602,7 @@ def _operator(x, veh, trk, s, wk, third):
     W = x.size
     if s.symmetric:
         wk.system[:] = veh.Xinv + wk.gram[0]
-        _cholesky_factor(wk.system)
+        cholesky(wk.system)
         return
     system, wheels = wk.system, veh.wheels
     system[:] = 0.0
