@@ -40,7 +40,7 @@ from numba.core import types
 from numba.experimental import structref
 
 from modelgen.errors import SimulationError
-from runtime.contact import MAX_ITERATIONS, cholesky, solve_compression
+from runtime.contact import MAX_ITERATIONS, backward, cholesky, forward, solve_compression
 from runtime.coupling import StructuredStepper, contact_tolerance
 
 SINE, HERMITE = 0, 1
@@ -408,22 +408,6 @@ def _lu_solve_rows(A, pivots, X):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _cholesky_solve(L, b):
-    """b overwritten by (L L^T)^-1 b, L from runtime.contact.cholesky."""
-    n = b.size
-    for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * b[k]
-        b[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = b[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * b[k]
-        b[i] = t / L[i, i]
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _lu_solve_transposed(A, pivots, b):
     """x = A^-T b from the factors of _lu_factor (A^T = U^T L^T P); b is overwritten and returned."""
     n = b.size
@@ -663,13 +647,15 @@ def _system_solve(veh, s, wk, X, transposed):
             _lu_solve_rows(wk.system, wk.pivots, X)
         return
     t = np.empty(X.shape[1])
-    for b in range(X.shape[0]):
+    for b in range(X.shape[0]):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
         if transposed:
-            _cholesky_solve(wk.system, X[b])
+            forward(wk.system, X[b], X[b])
+            backward(wk.system, X[b], X[b])
             _block_dot(veh.Xinv, X[b], t, veh.wheels, veh.wheels, False)
         else:
             _block_dot(veh.Xinv, X[b], t, veh.wheels, veh.wheels, False)
-            _cholesky_solve(wk.system, t)
+            forward(wk.system, t, t)
+            backward(wk.system, t, t)
         X[b] = t
 
 

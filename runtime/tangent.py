@@ -324,6 +324,20 @@ def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus):
+    """What the pseudo-loads of every direction share at a state: the residual's slopes at the wheels with
+    their Hermite weights (plus_k, plus_w; _residual_slopes, when a direction needs them), a W x W scratch dR
+    and the loaded modes (_loaded_modes)."""
+    N, W = trk.Lam.size, x.size
+    plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
+    if s.correction and (dirs.slopes or np.any(dirs.table)):
+        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
+    loaded = np.zeros((3, N))
+    _loaded_modes(x, wk, P, dirs.shapes, loaded)
+    return plus_k, plus_w, np.empty((W, W)), loaded
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
               slopes_plus, slopes_minus, loads, R_p, S_p, y):
     """At a primal state whose operator wk is formed: its wheels (z, z', z'', P), the products and slopes
@@ -333,11 +347,7 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
     x = veh.x0 + s.V * t
     _at_wheels(wk, u, v, a, nq, s.e != 0.0, dirs.shapes, prod)
     _wheels(veh, s, u, v, nq, prod, r, dr, ddr, veh.Ps, z, zd, zdd, P)
-    plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
-    if s.correction and (dirs.slopes or np.any(dirs.table)):
-        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
-    dR, loaded = np.empty((W, W)), np.zeros((3, N))
-    _loaded_modes(x, wk, P, dirs.shapes, loaded)
+    plus_k, plus_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, loaded, slopes_plus,
@@ -593,11 +603,7 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
     prod[0] = np.dot(A, wk.Phi)
     if dirs.shapes:
         prod[1] = np.dot(A, wk.dPhi)
-    plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
-    if s.correction and (dirs.slopes or np.any(dirs.table)):
-        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
-    dR, loaded = np.empty((W, W)), np.zeros((3, N))
-    _loaded_modes(x, wk, P, dirs.shapes, loaded)
+    plus_k, plus_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
