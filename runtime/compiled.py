@@ -96,18 +96,20 @@ class Vehicle(_Fields):
 
 class Track(_Fields):
     """The track's constants of a run (TrackKernel, the beam residual's T(x_i - x_j), the modal damping D,
-    Lambda and 1 / Lambda)."""
+    Lambda, 1 / Lambda and 1 / sqrt(Lambda))."""
 
-    fields = ("kind", "params", "nodes", "values", "slopes", "residual", "difference", "D", "Lam", "inv_lam")
+    fields = ("kind", "params", "nodes", "values", "slopes", "residual", "difference", "D", "Lam", "inv_lam",
+              "inv_root_lam")
 
 
 class Work(_Fields):
-    """Per-step arrays: shapes and their x-derivatives at the wheels, Lambda^-1 Phi, R, the W x W system (factors
-    in place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values,
-    x-derivatives), scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
-    (k = 0, 1)."""
+    """Per-step arrays: shapes and their x-derivatives at the wheels (N, W), Lambda^-1 Phi, (Lambda^-1/2 Phi)^T
+    (W, N), R, the W x W system (factors in place, or T with Hertz contact) and its pivots, each wheel's element
+    and Hermite basis (values, x-derivatives), scratch rows of the sine recurrence, and the Gram matrices
+    G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1)."""
 
-    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "R", "system", "pivots", "element", "basis", "scratch", "gram")
+    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "scaled", "R", "system", "pivots", "element", "basis",
+              "scratch", "gram")
 
 
 for _proxy, _type in ((Vehicle, _VehicleType), (Track, _TrackType), (Work, _WorkType)):
@@ -199,7 +201,7 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
                                       kernel.params[3])
     track = Track(kind=kernel.kind, params=kernel.params, nodes=kernel.nodes, values=kernel.values,
                   slopes=kernel.slopes, residual=kernel.residual, difference=f(difference), D=f(stepper.D),
-                  Lam=f(stepper.Lam), inv_lam=f(1.0 / stepper.Lam))
+                  Lam=f(stepper.Lam), inv_lam=f(1.0 / stepper.Lam), inv_root_lam=f(1.0 / np.sqrt(stepper.Lam)))
     step = Step(float(V), float(coupling.convective), *map(float, nm.coefficients), float(nm.dt), float(nm.gamma),
                 float(coupling.correction), float(symmetric))
     return vehicle, track, step
@@ -207,7 +209,7 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
 
 def work(N: int, W: int) -> Work:
     arrays = {name: np.zeros((N, W)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi")}
-    return Work(**arrays, R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
+    return Work(**arrays, scaled=np.zeros((W, N)), R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
                 element=np.full(W, -1), basis=np.zeros((W, 8)), scratch=np.zeros((6, W)), gram=np.zeros((2, W, W)))
 
 
@@ -318,6 +320,31 @@ def _block_matmul_add(A, G, out, blocks):
                 f = A[i, j]
                 for c in range(n):
                     out[i, c] += f * G[j, c]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _gram(S, G):
+    """G = S S^T for S (W, N), by 2 x 2 blocks of the upper triangle (half the products of np.dot, and at these
+    sizes, W up to some tens, about half its time: BLAS spends the rest copying its operands into blocks)."""
+    W, N = S.shape
+    for i in range(0, W - 1, 2):
+        for j in range(i, W - 1, 2):
+            t00, t01, t10, t11 = 0.0, 0.0, 0.0, 0.0
+            for n in range(N):
+                a0, a1, b0, b1 = S[i, n], S[i + 1, n], S[j, n], S[j + 1, n]
+                t00 += a0 * b0
+                t01 += a0 * b1
+                t10 += a1 * b0
+                t11 += a1 * b1
+            G[i, j], G[j, i], G[i, j + 1], G[j + 1, i] = t00, t00, t01, t01
+            G[i + 1, j], G[j, i + 1], G[i + 1, j + 1], G[j + 1, i + 1] = t10, t10, t11, t11
+    if W % 2:
+        i = W - 1
+        for j in range(W):
+            t = 0.0
+            for n in range(N):
+                t += S[i, n] * S[j, n]
+            G[i, j], G[j, i] = t, t
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -566,12 +593,13 @@ def _at_positions(x, trk, s, wk, derivatives, third):
     _shapes(x, trk, derivatives, third, wk)
     if s.correction:
         _residual(x, trk, wk)
-    Phi, LPhi, inv_lam = wk.Phi, wk.LPhi, trk.inv_lam
+    Phi, LPhi, scaled, inv_lam, inv_root_lam = wk.Phi, wk.LPhi, wk.scaled, trk.inv_lam, trk.inv_root_lam
     N, W = Phi.shape
     for n in range(N):
         for w in range(W):
             LPhi[n, w] = Phi[n, w] * inv_lam[n]
-    wk.gram[0] = np.dot(wk.Phi.T, wk.LPhi)
+            scaled[w, n] = Phi[n, w] * inv_root_lam[n]
+    _gram(scaled, wk.gram[0])
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -636,30 +664,6 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _system_solve(veh, s, wk, X, transposed):
-    """Each row x of X (B, W) overwritten by M_z^-1 x (M_z^-T x with ``transposed``), M_z the W x W system of
-    _operator from its factors: LU, or with ``s.symmetric`` M_z^-1 = H^-1 X^-1 and M_z^-T = X^-1 H^-1."""
-    if not s.symmetric:
-        if transposed:
-            for b in range(X.shape[0]):
-                _lu_solve_transposed(wk.system, wk.pivots, X[b])
-        else:
-            _lu_solve_rows(wk.system, wk.pivots, X)
-        return
-    t = np.empty(X.shape[1])
-    for b in range(X.shape[0]):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
-        if transposed:
-            forward(wk.system, X[b], X[b])
-            backward(wk.system, X[b], X[b])
-            _block_dot(veh.Xinv, X[b], t, veh.wheels, veh.wheels, False)
-        else:
-            _block_dot(veh.Xinv, X[b], t, veh.wheels, veh.wheels, False)
-            forward(wk.system, t, t)
-            backward(wk.system, t, t)
-        X[b] = t
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     """(q, A, d) = S^-1 [f_q; b_A + Phi w; b_d + R w] by StructuredStepper's elimination, for B right-hand
     sides at once (rows: f_q, q (B, nq), w, b_d, d, force (B, W), b_A, A (B, N)). With c = Lambda^-1 b_A, the
@@ -669,20 +673,27 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         y = S_qq^-1 f_q,  P_k = w + Gq^T y,  M_z P = P_k - (X Phi^T c + X2 Phi'^T c + V^2 m Phi''^T c + Xd b_d)
         A = c + Lambda^-1 Phi P,  d = R P + b_d,  q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d
 
-    (written into ``force``: Lambda A = b_A + Phi P, the force that loads the modes)."""
+    (written into ``force``: Lambda A = b_A + Phi P, the force that loads the modes). In the symmetric form
+    (``s.symmetric``: M_z = X H, H = X^-1 + G0 by its Cholesky factor) the system is H P = X^-1 P_k - Phi^T c."""
     full = s.e != 0.0
     dofs, wheels = veh.dofs, veh.wheels
     y = _rows_dot(veh.Sinv, f_q, dofs, dofs, False)
     P_k = w + _rows_dot(veh.Gq, y, dofs, wheels, True)
     c = b_A * trk.inv_lam
     Pc = np.dot(c, wk.Phi)
-    force[:] = P_k - np.dot(Pc, veh.X.T)
-    if full:
-        P1c = np.dot(c, wk.dPhi)
-        force -= np.dot(P1c, veh.X2.T) + (s.V * s.V * veh.m) * np.dot(c, wk.ddPhi)
-    if s.correction:
-        force -= np.dot(b_d, veh.Xd.T)
-    _system_solve(veh, s, wk, force, False)
+    if s.symmetric:
+        force[:] = _rows_dot(veh.Xinv, P_k, wheels, wheels, False) - Pc
+        for b in range(force.shape[0]):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
+            forward(wk.system, force[b], force[b])
+            backward(wk.system, force[b], force[b])
+    else:
+        force[:] = P_k - np.dot(Pc, veh.X.T)
+        if full:
+            P1c = np.dot(c, wk.dPhi)
+            force -= np.dot(P1c, veh.X2.T) + (s.V * s.V * veh.m) * np.dot(c, wk.ddPhi)
+        if s.correction:
+            force -= np.dot(b_d, veh.Xd.T)
+        _lu_solve_rows(wk.system, wk.pivots, force)
     A[:] = c + np.dot(force, wk.LPhi.T)
     q[:] = y + _rows_dot(veh.Z, Pc + np.dot(force, wk.gram[0].T), dofs, wheels, False)
     if s.correction:
@@ -733,9 +744,16 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
         at1_bar = s.e * s.V * t_w
         c_bar += np.dot(wk.dPhi, at1_bar)
         force_bar += np.dot(at1_bar, wk.gram[1])
-    _system_solve(veh, s, wk, force_bar.reshape((1, W)), True)  # M_z P = P_k - (X Phi^T c + ... + Xd b_d)
-    Pk_bar = force_bar.copy()
-    c_bar -= np.dot(wk.Phi, np.dot(veh.X.T, force_bar))
+    if s.symmetric:  # H P = X^-1 P_k - Phi^T c
+        forward(wk.system, force_bar, force_bar)
+        backward(wk.system, force_bar, force_bar)
+        Pk_bar = np.empty(W)
+        _block_dot(veh.Xinv, force_bar, Pk_bar, veh.wheels, veh.wheels, False)
+        c_bar -= np.dot(wk.Phi, force_bar)
+    else:  # M_z P = P_k - (X Phi^T c + ... + Xd b_d)
+        _lu_solve_transposed(wk.system, wk.pivots, force_bar)
+        Pk_bar = force_bar.copy()
+        c_bar -= np.dot(wk.Phi, np.dot(veh.X.T, force_bar))
     if full:
         c_bar -= np.dot(wk.dPhi, np.dot(veh.X2.T, force_bar)) + np.dot(wk.ddPhi, s.V * s.V * veh.m * force_bar)
     if s.correction:

@@ -180,7 +180,10 @@ class Coupling:
             P, D = h.force(delta), h.stiffness(delta)
             residual = np.concatenate([S @ u + E @ P - rhs, delta - self.static_compression - E.T @ u + k.R @ P + k.r])
             J = np.block([[S, E * D], [-E.T, np.eye(W) + k.R * D]])
-            change = np.linalg.solve(J, -residual)
+            try:
+                change = np.linalg.solve(J, -residual)
+            except np.linalg.LinAlgError:  # a singular or non-finite Jacobian: Newton's method has failed
+                break
             closing = (delta > 1e-6 * self.static_compression) & (change[n:] < -0.5 * delta)
             alpha = min(1.0, *(0.5 * delta[closing] / -change[n:][closing])) if closing.any() else 1.0
             u, delta = u + alpha * change[:n], delta + alpha * change[n:]
