@@ -348,17 +348,30 @@ def _gram(S, G):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _rows_times(X, A):
+    """X A for X (B, n): a matrix-vector product per row for B < 4, one matrix product for more. (OpenBLAS's
+    matrix product copies its operands into blocks first: for two or three rows that costs two to four times
+    the products by rows.)"""
+    B, Xc = X.shape[0], np.ascontiguousarray(X)
+    if B >= 4:
+        return np.dot(Xc, A)
+    out = np.empty((B, A.shape[1]))
+    for b in range(B):
+        out[b] = np.dot(Xc[b], A)
+    return out
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _rows_dot(A, X, rows, cols, transpose):
     """Each row x of X times A (A x, or A^T x), A block diagonal as in _block_dot: by blocks for one or two
-    rows, as one dense matrix product for more (faster at these sizes)."""
+    rows, as one dense product for more (faster at these sizes)."""
     B = X.shape[0]
-    out = np.empty((B, A.shape[1] if transpose else A.shape[0]))
     if B <= 2:
+        out = np.empty((B, A.shape[1] if transpose else A.shape[0]))
         for b in range(B):
             _block_dot(A, X[b], out[b], rows, cols, transpose)
         return out
-    Xc = np.ascontiguousarray(X)
-    return np.dot(Xc, A) if transpose else np.dot(Xc, A.T)
+    return _rows_times(X, A) if transpose else _rows_times(X, A.T)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -652,7 +665,7 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
             modal[b, n] = s.a0 * un + s.a2 * vn + s.a3 * an
             modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
             b_A[b, n] = modal[b, n] + D[n] * modal[B + b, n]
-    at_wheels = np.dot(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
+    at_wheels = _rows_times(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
     dofs, wheels = veh.dofs, veh.wheels
     uq, vq, aq = u[:, :nq], v[:, :nq], a[:, :nq]
     f_q[:] = (_rows_dot(veh.Mu, uq, dofs, dofs, False) + _rows_dot(veh.Mv, vq, dofs, dofs, False)
@@ -660,7 +673,7 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
     w[:] = veh.m * at_wheels[:B] + veh.c1 * at_wheels[B:] - _rows_dot(veh.Cc, s.a1 * uq + s.a4 * vq + s.a5 * aq,
                                                                         dofs, wheels, True)
     if s.e != 0.0:
-        w += 2.0 * s.V * veh.m * np.dot(modal[B:], wk.dPhi)
+        w += 2.0 * s.V * veh.m * _rows_times(modal[B:], wk.dPhi)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -680,29 +693,29 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     y = _rows_dot(veh.Sinv, f_q, dofs, dofs, False)
     P_k = w + _rows_dot(veh.Gq, y, dofs, wheels, True)
     c = b_A * trk.inv_lam
-    Pc = np.dot(c, wk.Phi)
+    Pc = _rows_times(c, wk.Phi)
     if s.symmetric:
         force[:] = _rows_dot(veh.Xinv, P_k, wheels, wheels, False) - Pc
         for b in range(force.shape[0]):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
             forward(wk.system, force[b], force[b])
             backward(wk.system, force[b], force[b])
     else:
-        force[:] = P_k - np.dot(Pc, veh.X.T)
+        force[:] = P_k - _rows_times(Pc, veh.X.T)
         if full:
-            P1c = np.dot(c, wk.dPhi)
-            force -= np.dot(P1c, veh.X2.T) + (s.V * s.V * veh.m) * np.dot(c, wk.ddPhi)
+            P1c = _rows_times(c, wk.dPhi)
+            force -= _rows_times(P1c, veh.X2.T) + (s.V * s.V * veh.m) * _rows_times(c, wk.ddPhi)
         if s.correction:
-            force -= np.dot(b_d, veh.Xd.T)
+            force -= _rows_times(b_d, veh.Xd.T)
         _lu_solve_rows(wk.system, wk.pivots, force)
-    A[:] = c + np.dot(force, wk.LPhi.T)
-    q[:] = y + _rows_dot(veh.Z, Pc + np.dot(force, wk.gram[0].T), dofs, wheels, False)
+    A[:] = c + _rows_times(force, wk.LPhi.T)
+    q[:] = y + _rows_dot(veh.Z, Pc + _rows_times(force, wk.gram[0].T), dofs, wheels, False)
     if s.correction:
-        d[:] = np.dot(force, wk.R) + b_d  # R symmetric
+        d[:] = _rows_times(force, wk.R) + b_d  # R symmetric
         q += _rows_dot(veh.Zk, d, dofs, wheels, False)
     else:
         d[:] = 0.0
     if full:
-        q += s.e * s.V * _rows_dot(veh.Zc, P1c + np.dot(force, wk.gram[1].T), dofs, wheels, False)
+        q += s.e * s.V * _rows_dot(veh.Zc, P1c + _rows_times(force, wk.gram[1].T), dofs, wheels, False)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -818,16 +831,16 @@ def _at_wheels(wk, u, v, a, nq, full, every, out):
     N = wk.Phi.shape[0]
     modal = np.empty((3, N))
     modal[0], modal[1], modal[2] = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
-    g = np.dot(modal, wk.Phi)
+    g = _rows_times(modal, wk.Phi)
     out[0], out[4], out[7] = g[0], g[1], g[2]
     if every:
-        g = np.dot(modal, wk.dPhi)
+        g = _rows_times(modal, wk.dPhi)
         out[1], out[5], out[8] = g[0], g[1], g[2]
-        g = np.dot(modal[:2], wk.ddPhi)
+        g = _rows_times(modal[:2], wk.ddPhi)
         out[2], out[6] = g[0], g[1]
         out[3] = np.dot(modal[0], wk.d3Phi)
     elif full:
-        g = np.dot(modal[:2], wk.dPhi)
+        g = _rows_times(modal[:2], wk.dPhi)
         out[1], out[5] = g[0], g[1]
         out[2] = np.dot(modal[0], wk.ddPhi)
 

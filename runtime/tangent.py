@@ -44,7 +44,7 @@ import numpy as np
 
 from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz,
                               _lu_factor, _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz,
-                              _rhs, _rhs_T, _rhs_hertz, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
+                              _rhs, _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
                               hermite_table)
 
 # The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
@@ -364,7 +364,7 @@ def _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P
         dY[:, k] = da[:, carbody[k]]
     dY[:, nv:nv + W] = -dP / veh.Ps
     if probes.x.size:
-        rail = np.dot(np.ascontiguousarray(du[:, nq:nq + N]), probes.Phi) + np.dot(dP, R_p.T)
+        rail = _rows_times(du[:, nq:nq + N], probes.Phi) + _rows_times(dP, R_p.T)
     x, dR_p = veh.x0 + s.V * t, np.empty(R_p.shape)
     for j in range(du.shape[0]):
         if dirs.vehicle[j]:
