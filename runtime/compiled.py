@@ -323,6 +323,21 @@ def _block_matmul_add(A, G, out, blocks):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _scaled_transpose(A, r, out):
+    """out[j, i] = A[i, j] r[i], by 4 x 4 blocks (unrolled, so that they vectorise), the edges entry by entry."""
+    n, m = A.shape
+    for i in range(0, n - 3, 4):
+        r0, r1, r2, r3 = r[i], r[i + 1], r[i + 2], r[i + 3]
+        for j in range(0, m - 3, 4):
+            for k in range(4):
+                out[j + k, i], out[j + k, i + 1] = A[i, j + k] * r0, A[i + 1, j + k] * r1
+                out[j + k, i + 2], out[j + k, i + 3] = A[i + 2, j + k] * r2, A[i + 3, j + k] * r3
+    for i in range(n):
+        for j in range(m - m % 4 if i < n - n % 4 else 0, m):
+            out[j, i] = A[i, j] * r[i]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _gram(S, G):
     """G = S S^T for S (W, N), by 2 x 2 blocks of the upper triangle (half the products of np.dot, and at these
     sizes, W up to some tens, about half its time: BLAS spends the rest copying its operands into blocks)."""
@@ -602,7 +617,8 @@ def _residual(x, trk, wk):
 @numba.njit(cache=True, fastmath=_FAST)
 def _at_positions(x, trk, s, wk, derivatives, third):
     """The track at the wheel positions x: the shapes (their x-derivatives with ``derivatives``, the third
-    with ``third``), the residual R, Lambda^-1 Phi and G0 = Phi^T Lambda^-1 Phi."""
+    with ``third``), the residual R, Lambda^-1 Phi and G0 = Phi^T Lambda^-1 Phi = S S^T, S = (Lambda^-1/2 Phi)^T
+    (``wk.scaled``, wheel-major so that _gram's sums run over contiguous modes)."""
     _shapes(x, trk, derivatives, third, wk)
     if s.correction:
         _residual(x, trk, wk)
@@ -611,7 +627,7 @@ def _at_positions(x, trk, s, wk, derivatives, third):
     for n in range(N):
         for w in range(W):
             LPhi[n, w] = Phi[n, w] * inv_lam[n]
-            scaled[w, n] = Phi[n, w] * inv_root_lam[n]
+    _scaled_transpose(Phi, inv_root_lam, scaled)
     _gram(scaled, wk.gram[0])
 
 
