@@ -104,12 +104,13 @@ class Track(_Fields):
 
 class Work(_Fields):
     """Per-step arrays: shapes and their x-derivatives at the wheels (N, W), Lambda^-1 Phi, (Lambda^-1/2 Phi)^T
-    (W, N), R, the W x W system (factors in place, or T with Hertz contact) and its pivots, each wheel's element
-    and Hermite basis (values, x-derivatives), scratch rows of the sine recurrence, and the Gram matrices
-    G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1)."""
+    (W, N), the Hermite shapes and their x-derivatives wheel-major (4, W, N), R, the W x W system (factors in
+    place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values,
+    x-derivatives), scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
+    (k = 0, 1)."""
 
-    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "scaled", "R", "system", "pivots", "element", "basis",
-              "scratch", "gram")
+    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "scaled", "columns", "R", "system", "pivots", "element",
+              "basis", "scratch", "gram")
 
 
 for _proxy, _type in ((Vehicle, _VehicleType), (Track, _TrackType), (Work, _WorkType)):
@@ -209,7 +210,7 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
 
 def work(N: int, W: int) -> Work:
     arrays = {name: np.zeros((N, W)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi")}
-    return Work(**arrays, scaled=np.zeros((W, N)), R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
+    return Work(**arrays, scaled=np.zeros((W, N)), columns=np.zeros((4, W, N)), R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
                 element=np.full(W, -1), basis=np.zeros((W, 8)), scratch=np.zeros((6, W)), gram=np.zeros((2, W, W)))
 
 
@@ -490,7 +491,9 @@ def _shapes(x, trk, derivatives, third, wk):
     """Phi[n, w] = Phi_n(x_w), with ``derivatives`` Phi' and Phi'', with ``third`` Phi''' too; zero outside
     0 <= x <= length. The sine recurrence runs over the modes with the wheels innermost (vectorised). For
     Hermite shapes each wheel's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1,
-    theta_e+1, then their x-derivatives) go to ``wk.element`` and ``wk.basis``."""
+    theta_e+1, then their x-derivatives) go to ``wk.element`` and ``wk.basis``; the shapes are written wheel by
+    wheel into ``wk.columns`` and transposed by blocks (written into the (N, W) arrays directly, a column at a
+    time, they cost about twice as much within a step)."""
     Phi, dPhi, ddPhi, d3Phi, element, basis = wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi, wk.element, wk.basis
     N, W = Phi.shape
     params = trk.params
@@ -520,12 +523,13 @@ def _shapes(x, trk, derivatives, third, wk):
                         d3Phi[n, w] = -k * k * dPhi[n, w]
         return
     nodes, values, slopes = trk.nodes, trk.values, trk.slopes
+    c0, c1, c2, c3 = wk.columns[0], wk.columns[1], wk.columns[2], wk.columns[3]  # wheel-major, then transposed
     for w in range(W):
         if x[w] < 0.0 or x[w] > length:
-            Phi[:, w] = 0.0
-            dPhi[:, w] = 0.0
-            ddPhi[:, w] = 0.0
-            d3Phi[:, w] = 0.0
+            c0[w] = 0.0
+            c1[w] = 0.0
+            c2[w] = 0.0
+            c3[w] = 0.0
             basis[w] = 0.0
             element[w] = -1
             continue
@@ -540,12 +544,19 @@ def _shapes(x, trk, derivatives, third, wk):
         b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7] = h00, h10 * h, h01, h11 * h, d00, d10, d01, d11
         for n in range(N):
             a0, b0, a1, b1 = values[e, n], slopes[e, n], values[e + 1, n], slopes[e + 1, n]
-            Phi[n, w] = h00 * a0 + h10 * h * b0 + h01 * a1 + h11 * h * b1
+            c0[w, n] = h00 * a0 + h10 * h * b0 + h01 * a1 + h11 * h * b1
             if derivatives:
-                dPhi[n, w] = d00 * a0 + d10 * b0 + d01 * a1 + d11 * b1
-                ddPhi[n, w] = e00 * a0 + e10 * b0 + e01 * a1 + e11 * b1
+                c1[w, n] = d00 * a0 + d10 * b0 + d01 * a1 + d11 * b1
+                c2[w, n] = e00 * a0 + e10 * b0 + e01 * a1 + e11 * b1
             if third:
-                d3Phi[n, w] = 12 * (a0 - a1) / h**3 + 6 * (b0 + b1) / h**2
+                c3[w, n] = 12 * (a0 - a1) / h**3 + 6 * (b0 + b1) / h**2
+    one = np.ones(W)
+    _scaled_transpose(c0, one, Phi)
+    if derivatives:
+        _scaled_transpose(c1, one, dPhi)
+        _scaled_transpose(c2, one, ddPhi)
+    if third:
+        _scaled_transpose(c3, one, d3Phi)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
