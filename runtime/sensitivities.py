@@ -558,8 +558,8 @@ def _probes(sc, coupling, dirs, track):
     Phi, dPhi = wk.Phi[:, :n].copy(), wk.dPhi[:, :n].copy()
     alpha, gamma = dirs.shape[:, 0], dirs.shape[:, 2]
     derivative = alpha[:, None, None] * Phi[None] + gamma[:, None, None] * (x[None, None, :] * dPhi[None])
-    return Probes(np.ascontiguousarray(x), np.ascontiguousarray(Phi), np.ascontiguousarray(derivative),
-                  np.ascontiguousarray(wk.element[:n]), np.ascontiguousarray(wk.basis[:n]))
+    return Probes(x=np.ascontiguousarray(x), Phi=np.ascontiguousarray(Phi), dPhi=np.ascontiguousarray(derivative),
+                  element=np.ascontiguousarray(wk.element[:n]), basis=np.ascontiguousarray(wk.basis[:n]))
 
 
 def _finite_difference(sc, p: Parameter, outputs: list[str]) -> np.ndarray:

@@ -37,31 +37,63 @@ x-derivative of its Hermite basis (FE). runtime/sensitivities.py builds these de
 
 from __future__ import annotations
 
-from collections import namedtuple
-
 import numba
 import numpy as np
+from numba.experimental import structref
 
-from runtime.compiled import (_FAST, SINE, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz,
+from runtime.compiled import (_FAST, SINE, _Fields, _FieldsType, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz,
                               _lu_factor, _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz,
                               _rhs, _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
                               hermite_table)
 
-# The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
-# (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma,
-# the modal d(omega^2) and dD (P, N), the beam residual's tangent tables (P, 2, nodes) with their
-# node-scaling coefficient rho (P,), the Hertz constant dG (P,); for the beam's residual the constants of the
-# wheels' distances s = x_i - x_j (the wheels move together), sign(s) T'(|s|) (W, W) and dT(|s|) (P, W, W);
-# ``vehicle``, ``modal`` and ``table`` flag the parameters whose vehicle matrices, modal frequencies or damping,
-# or residual table move, ``nonzero`` (P, 5) which of dM, dC, dK, dKc, dCc do; ``moving`` whether any moves the wheels,
-# ``shapes`` whether any changes the shapes at the wheels (then the products with the shapes' x-derivatives
-# up to the third are needed), ``slopes`` whether the residual's x-derivatives are (a moving wheel, the length).
-Directions = namedtuple("Directions", ["dM", "dC", "dK", "dKc", "dCc", "dm", "dk1", "dc1", "dPs", "dx0", "dV", "shape",
-                                       "dw2", "dD", "dT", "rho", "dG", "minus_slopes", "dT_minus", "vehicle", "nonzero",
-                                       "modal", "table", "moving", "shapes", "slopes"])
-# The rail probes: positions, Phi(x_p) (N, np), its parameter derivatives (P, N, np), and their Hermite
-# elements and bases for the FE track's residual.
-Probes = namedtuple("Probes", ["x", "Phi", "dPhi", "element", "basis"])
+@structref.register
+class _DirectionsType(_FieldsType):
+    pass
+
+
+@structref.register
+class _ProbesType(_FieldsType):
+    pass
+
+
+class Directions(_Fields):
+    """The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
+    (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma, the
+    modal d(omega^2) and dD (P, N), the beam residual's tangent tables (P, 2, nodes) with their node-scaling
+    coefficient rho (P,), the Hertz constant dG (P,); for the beam's residual the constants of the wheels'
+    distances s = x_i - x_j (the wheels move together), sign(s) T'(|s|) (W, W) and dT(|s|) (P, W, W); ``vehicle``,
+    ``modal`` and ``table`` flag the parameters whose vehicle matrices, modal frequencies or damping, or residual
+    table move, ``nonzero`` (P, 5) which of dM, dC, dK, dKc, dCc do; ``moving`` whether any moves the wheels,
+    ``shapes`` whether any changes the shapes at the wheels (then the products with the shapes' x-derivatives up
+    to the third are needed), ``slopes`` whether the residual's x-derivatives are (a moving wheel, the length).
+    A Numba structure reference (runtime.compiled._Fields): read its fields into locals before a loop."""
+
+    fields = ("dM", "dC", "dK", "dKc", "dCc", "dm", "dk1", "dc1", "dPs", "dx0", "dV", "shape", "dw2", "dD", "dT", "rho",
+              "dG", "minus_slopes", "dT_minus", "vehicle", "nonzero", "modal", "table", "moving", "shapes", "slopes")
+
+
+class Probes(_Fields):
+    """The rail probes: positions, Phi(x_p) (N, np), its parameter derivatives (P, N, np), and their Hermite
+    elements and bases for the FE track's residual."""
+
+    fields = ("x", "Phi", "dPhi", "element", "basis")
+
+
+for _proxy, _type in ((Directions, _DirectionsType), (Probes, _ProbesType)):
+    structref.define_proxy(_proxy, _type, _proxy.fields)
+
+
+@numba.njit(cache=True)
+def _new_directions(*values):
+    return Directions(*values)
+
+
+@numba.njit(cache=True)
+def _new_probes(*values):
+    return Probes(*values)
+
+
+Directions.construct, Probes.construct = staticmethod(_new_directions), staticmethod(_new_probes)
 
 
 # --- what every direction shares at one step --------------------------------------------------------
@@ -88,7 +120,7 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
     together, dirs.minus_slopes), and the Hermite weights of x_i + x_j (plus_k, plus_w; k = -1 for a wheel off
     the section) for the tables' tangents; Hermite track: out_plus[i, j] = h_i'^T G h_j."""
     W = x.size
-    length = trk.params[1]
+    length, minus_slopes = trk.params[1], dirs.minus_slopes
     if trk.kind == SINE:
         h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
         top = values.size - 2
@@ -99,7 +131,7 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
                     w = plus_w[i, j]
                     k = _hermite_weights(x[i] + x[j], h, top, w)
                     plus = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
-                    minus = dirs.minus_slopes[i, j]
+                    minus = minus_slopes[i, j]
                 plus_k[i, j] = k
                 out_plus[i, j], out_plus[j, i] = plus, plus
                 out_minus[i, j], out_minus[j, i] = minus, -minus
@@ -116,7 +148,7 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
 def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR):
     """dR[i, k] of direction j (symmetric): the wheels moved by dx and the beam's table by its tangent."""
     W = x.size
-    rho = dirs.rho[j]
+    rho, table, values, slopes, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT[j, 0], dirs.dT[j, 1], dirs.dT_minus[j]
     for i in range(W):
         for k in range(i, W):
             value = 0.0
@@ -125,9 +157,9 @@ def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plu
                 if n >= 0:
                     plus, minus = x[i] + x[k], x[i] - x[k]
                     value = (dx[i] - dx[k] + rho * minus) * slopes_minus[i, k] - (dx[i] + dx[k] + rho * plus) * slopes_plus[i, k]
-                    if dirs.table[j]:
-                        w, values, slopes = plus_w[i, k], dirs.dT[j, 0], dirs.dT[j, 1]
-                        value += dirs.dT_minus[j, i, k] - (w[0] * values[n] + w[1] * slopes[n] + w[2] * values[n + 1]
+                    if table:
+                        w = plus_w[i, k]
+                        value += dT_minus[i, k] - (w[0] * values[n] + w[1] * slopes[n] + w[2] * values[n + 1]
                                                            + w[3] * slopes[n + 1])
             else:
                 value = dx[i] * slopes_plus[i, k] + dx[k] * slopes_plus[k, i]
@@ -148,8 +180,9 @@ def _probe_residual(x, trk, wk, probes, R_p, S_p):
     S_p[p, w, 0] = dR/dx_w."""
     npr, W = R_p.shape
     length, residual, element, basis = trk.params[1], trk.residual, wk.element, wk.basis
+    probe_x, probe_element, probe_basis = probes.x, probes.element, probes.basis
     for p in range(npr):
-        xp = probes.x[p]
+        xp = probe_x[p]
         for w in range(W):
             value, minus_slope, plus_slope = 0.0, 0.0, 0.0
             if trk.kind == SINE:
@@ -160,15 +193,15 @@ def _probe_residual(x, trk, wk, probes, R_p, S_p):
                              - hermite_table(plus, h, values, slopes, False))
                     minus_slope = np.sign(minus) * hermite_table(abs(minus), h, values, slopes, True)
                     plus_slope = hermite_table(plus, h, values, slopes, True)
-            elif element[w] >= 0 and probes.element[p] >= 0:
-                q, e = 2 * probes.element[p], 2 * element[w]
+            elif element[w] >= 0 and probe_element[p] >= 0:
+                q, e = 2 * probe_element[p], 2 * element[w]
                 for c in range(4):
                     t, dt = 0.0, 0.0
                     for b in range(4):
                         t += residual[q + c, e + b] * basis[w, b]
                         dt += residual[q + c, e + b] * basis[w, 4 + b]
-                    value += probes.basis[p, c] * t
-                    minus_slope += probes.basis[p, c] * dt
+                    value += probe_basis[p, c] * t
+                    minus_slope += probe_basis[p, c] * dt
             R_p[p, w] = value
             S_p[p, w, 0], S_p[p, w, 1] = minus_slope, plus_slope
 
@@ -177,19 +210,19 @@ def _probe_residual(x, trk, wk, probes, R_p, S_p):
 def _probe_residual_derivative(x, dx, trk, probes, dirs, j, S_p, dR_p):
     """dR_p of direction j: the wheels moved by dx, the beam's nodes scaled by rho and its table by dT."""
     npr, W = dR_p.shape
-    length, rho = trk.params[1], dirs.rho[j]
+    length, rho, probe_x, table, dT = trk.params[1], dirs.rho[j], probes.x, dirs.table[j], dirs.dT
     for p in range(npr):
-        xp = probes.x[p]
+        xp = probe_x[p]
         for w in range(W):
             if trk.kind == SINE:
                 value = 0.0
                 if 0.0 <= x[w] <= length:
                     minus, plus = xp - x[w], xp + x[w]
                     value = (-dx[w] + rho * minus) * S_p[p, w, 0] - (dx[w] + rho * plus) * S_p[p, w, 1]
-                    if dirs.table[j]:
+                    if table:
                         h = trk.params[2]
-                        value += (hermite_table(abs(minus), h, dirs.dT[j, 0], dirs.dT[j, 1], False)
-                                  - hermite_table(plus, h, dirs.dT[j, 0], dirs.dT[j, 1], False))
+                        value += (hermite_table(abs(minus), h, dT[j, 0], dT[j, 1], False)
+                                  - hermite_table(plus, h, dT[j, 0], dT[j, 1], False))
                 dR_p[p, w] = value
             else:
                 dR_p[p, w] = S_p[p, w, 0] * dx[w]
@@ -224,8 +257,9 @@ def _vehicle_load(veh, dirs, j, q, vq, aq, z, zd, zdd, L_q, L_w):
 
         L_q += -(dM q'' + dC q' + dK q) + dKc z + dCc z',   L_w += dP_s - dk1 z - dc1 z' - dm z'' + dKc^T q + dCc^T q'"""
     nz, dofs, wheels = dirs.nonzero[j], veh.dofs, veh.wheels
+    dPs, dk1, dc1, dm = dirs.dPs[j], dirs.dk1[j], dirs.dc1[j], dirs.dm[j]
     for w in range(z.size):
-        L_w[w] += dirs.dPs[j, w] - dirs.dk1[j, w] * z[w] - dirs.dc1[j, w] * zd[w] - dirs.dm[j, w] * zdd[w]
+        L_w[w] += dPs[w] - dk1[w] * z[w] - dc1[w] * zd[w] - dm[w] * zdd[w]
     if nz[0]:
         _block_dot(dirs.dM[j], aq, L_q, dofs, dofs, False, -1.0, True)
     if nz[1]:
@@ -276,8 +310,9 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
         _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], z, zd, zdd, L_q, L_w)
     L_A[:] = 0.0
     if dirs.modal[j]:
+        dD, dw2 = dirs.dD[j], dirs.dw2[j]
         for n in range(N):
-            L_A[n] = -(dirs.dD[j, n] * v[nq + n] + dirs.dw2[j, n] * u[nq + n])
+            L_A[n] = -(dD[n] * v[nq + n] + dw2[n] * u[nq + n])
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     L_d[:] = 0.0
     if s.correction and (moves or dirs.table[j]):
@@ -480,20 +515,22 @@ def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loa
     elif entry < nv + W:
         w = entry - nv
         P_bar[w] = -g / veh.Ps[w]
+        vehicle, dPs = dirs.vehicle, dirs.dPs
         for j in range(grad.size):
             grad[j] += P_bar[w] * loads[j, direct + w]
-            if dirs.vehicle[j]:
-                grad[j] += g * P[w] * dirs.dPs[j, w] / veh.Ps[w] ** 2
+            if vehicle[j]:
+                grad[j] += g * P[w] * dPs[j, w] / veh.Ps[w] ** 2
     else:
         p = entry - nv - W
         u_bar[nq:nq + N] += g * np.ascontiguousarray(probes.Phi[:, p])
         P_bar[:] = g * R_p[p]
         dR_p = np.empty(R_p.shape)
+        probe_dPhi, dx0, dV = probes.dPhi, dirs.dx0, dirs.dV
         for j in range(grad.size):
-            grad[j] += (g * np.dot(u[nq:nq + N], np.ascontiguousarray(probes.dPhi[j, :, p]))
+            grad[j] += (g * np.dot(u[nq:nq + N], np.ascontiguousarray(probe_dPhi[j, :, p]))
                         + np.dot(P_bar, loads[j, direct:direct + W]))
             if s.correction:
-                _probe_residual_derivative(x, dirs.dx0[j] + t * dirs.dV[j], trk, probes, dirs, j, S_p, dR_p)
+                _probe_residual_derivative(x, dx0[j] + t * dV[j], trk, probes, dirs, j, S_p, dR_p)
                 grad[j] += g * np.dot(dR_p[p], P)
     return P_bar
 
@@ -578,8 +615,9 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
         _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], u[n:n + W], v[n:n + W], a[n:n + W], L_q, L_z)
     L_A[:] = 0.0
     if dirs.modal[j]:
+        dD, dw2 = dirs.dD[j], dirs.dw2[j]
         for m in range(N):
-            L_A[m] = -(dirs.dD[j, m] * v[nq + m] + dirs.dw2[j, m] * u[nq + m])
+            L_A[m] = -(dD[m] * v[nq + m] + dw2[m] * u[nq + m])
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     if s.correction and (_moves(dirs, j) or dirs.table[j]):
         _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
