@@ -210,8 +210,9 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
 
 def work(N: int, W: int) -> Work:
     arrays = {name: np.zeros((N, W)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi")}
-    return Work(**arrays, scaled=np.zeros((W, N)), columns=np.zeros((4, W, N)), R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
-                element=np.full(W, -1), basis=np.zeros((W, 8)), scratch=np.zeros((6, W)), gram=np.zeros((2, W, W)))
+    return Work(**arrays, scaled=np.zeros((W, N)), columns=np.zeros((4, W, N)), R=np.zeros((W, W)),
+                system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64), element=np.full(W, -1),
+                basis=np.zeros((W, 8)), scratch=np.zeros((6, W)), gram=np.zeros((2, W, W)))
 
 
 class CompiledStepper(StructuredStepper):

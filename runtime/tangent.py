@@ -41,10 +41,10 @@ import numba
 import numpy as np
 from numba.experimental import structref
 
-from runtime.compiled import (_FAST, SINE, _Fields, _FieldsType, _at_wheels, _block_dot, _eliminate_hertz, _finish_hertz,
-                              _lu_factor, _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz,
-                              _rhs, _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form,
-                              hermite_table)
+from runtime.compiled import (_FAST, SINE, _Fields, _FieldsType, _at_wheels, _block_dot, _eliminate_hertz,
+                              _finish_hertz, _lu_factor, _lu_solve, _lu_solve_transposed, _newmark_update, _operator,
+                              _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step,
+                              _step_hertz, _wheels, hermite_form, hermite_table)
 
 @structref.register
 class _DirectionsType(_FieldsType):
