@@ -84,7 +84,8 @@ class Scenario:
         return np.arange(x0.min(), x0.max() + self.speed * self.duration + 0.5 * spacing, spacing)
 
     def replaced(self, changes: dict[str, object]) -> "Scenario":
-        """A new scenario with dotted keys replaced (``"train.speed_kmh"``, ``"parameters.<vehicle>.<P>"``)."""
+        """A new scenario with dotted keys replaced (``"train.speed_kmh"``, ``"parameters.<vehicle>.<P>"``,
+        ``"track.layers[0].youngs_modulus"``: an array of tables by its index)."""
         data = copy.deepcopy(self.data)
         for key, value in changes.items():
             table, _, rest = key.partition(".")
@@ -93,8 +94,9 @@ class Scenario:
                 continue
             node = data.setdefault(table, {})
             *parents, last = rest.split(".")
-            for p in parents:
-                node = node.setdefault(p, {})
+            for part in parents:
+                name, _, index = part.partition("[")
+                node = node.setdefault(name, {}) if not index else node[name][int(index[:-1])]
             node[last] = value
         return from_dict(data, self.source, self.base_dir)
 

@@ -213,12 +213,15 @@ def sweep(scenario, vary: list[str], out: str | Path, *, seeds: int | None = Non
     return write_summary(out, grid, cases, rows)
 
 
+CONNECT_TIMEOUT = "5s"  # to reach a given scheduler
+
+
 def _connect(Client, LocalCluster, scheduler, workers):
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True, dashboard_address=":0")
         return Client(cluster)
     try:
-        return Client(scheduler, timeout="5s")
+        return Client(scheduler, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError) as exc:
         raise InputError("--scheduler", [Problem(scheduler, f"no Dask scheduler answers there ({exc})",
                                                   "start one (dask scheduler), or leave --scheduler out to run locally")])

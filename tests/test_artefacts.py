@@ -19,11 +19,11 @@ BEAM = {"model": "beam", "length": 120.0, "bending_stiffness": 1.33e7, "mass_per
 
 
 def test_a_car_standing_on_the_section_starts_in_equilibrium():
-    """Smooth rail, 10 km/h: the wheel loads hold to 0.5 % of the static load from the first step (the
-    step loading of initial = "rest" swings them by over half of it)."""
+    """Smooth rail, 10 km/h: the wheel loads hold to 0.3 % of the static load from the first step (found:
+    0.15 %; the step loading of initial = "rest" swings them by over half of it)."""
     data = {"train": {"vehicles": ["china_star_power_car"], "speed_kmh": 10.0, "start": 70.0}, "track": BEAM,
             "solver": {"dt": 2e-4, "duration": 1.0}, "output": {"probes": [60.0]}}
-    for initial, bound in (("static", 0.005), ("rest", None)):
+    for initial, bound in (("static", 0.003), ("rest", None)):
         ds = simulate({**data, "solver": {**data["solver"], "initial": initial}})
         deviation = np.abs(ds.wheel_load.values / ds.static_wheel_load.values - 1).max()
         if bound is None:
@@ -34,7 +34,7 @@ def test_a_car_standing_on_the_section_starts_in_equilibrium():
 
 def test_default_formulation_at_400_kmh_against_the_moving_load_closed_form():
     """A four-axle car at 400 km/h on a long beam (alpha = V / c_cr = 0.51), smooth rail: the peak rail
-    deflection at probes in the middle of the section is within 2 % of the steady state of its static
+    deflection at probes in the middle of the section is within 0.4 % (found: 0.11 %) of the steady state of its static
     wheel loads moving on an infinite beam (docs/validation.md sec. 3, superposed); the paper's formulation
     is far off. The modes reach wavenumbers of 3.6 beta; the static correction carries the rest."""
     EI, m, k = 1.33e7, 1500.0, 9.4e7
@@ -57,7 +57,7 @@ def test_default_formulation_at_400_kmh_against_the_moving_load_closed_form():
     expected = max(np.sum(sc.train.static_load * moving(s - offsets[None, :].T).T, axis=1))
     peak = {f: simulate(sc.replaced({"solver.formulation": f})).rail_deflection.max(dim="time").values
             for f in ("full", "paper")}
-    assert np.allclose(peak["full"], expected, rtol=0.02), (peak["full"], expected)
+    assert np.allclose(peak["full"], expected, rtol=4e-3), (peak["full"], expected)
     assert np.all(peak["paper"] > 1.2 * expected)
 
 
@@ -118,7 +118,10 @@ duration = 1.0
     assert run.returncode == 0, run.stderr
     summary = json.loads(out.read_text())
     with xr.open_dataset(nc, engine="h5netcdf") as ds:
-        tension = ((ds.wheel_load < 0) & (ds.in_window_wheel == 1)).sum("time").values * float(ds.time[1])
+        # a wheel's sample counts while the wheel, at x0 + V t, is inside the window the summary states
+        x = ds.wheel_start_position.values[None, :] + float(ds.attrs["speed"]) * ds.time.values[:, None]
+        inside = (x >= summary["window"]["start"]) & (x <= summary["window"]["end"])
+        tension = ((ds.wheel_load.values < 0) & inside).sum(axis=0) * float(ds.time[1])
         wheels = [str(w) for w in ds.wheel.values]
     assert list(summary["contact_loss"]) == wheels
     assert np.allclose([summary["contact_loss"][w] for w in wheels], tension) and tension.min() > 0

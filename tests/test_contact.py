@@ -2,7 +2,6 @@
 G -> 0, energy through flights and landings, rough track at speed, the three steppers, the contact
 equation, the static start, and bad input."""
 
-import json
 
 import numpy as np
 import pytest
@@ -258,4 +257,5 @@ def test_bad_contact_input_exits_2_with_key_and_fix(table, where, fix, tmp_path,
 def test_the_paper_formulation_is_refused_with_hertz_contact():
     with pytest.raises(scenario.InputError, match="solver.formulation.*compatibility contact only"):
         scenario.load({**DIP, "solver": {**DIP["solver"], "formulation": "paper"}})
-    assert json.dumps(scenario.load(DIP).contact.constant)  # the default G, from the radius
+    # the default G from the default wheel radius, 0.43 m, by Zhai's G = 4.57e-8 R^-0.149 (docs/validation.md sec. 10)
+    assert scenario.load(DIP).contact.constant == pytest.approx(4.57e-8 * 0.43**-0.149, rel=1e-15)

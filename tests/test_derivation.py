@@ -167,6 +167,9 @@ def test_articulated_unit_shares_the_jacobs_bogie():
     # the Jacobs bogie's secondary stiffness (1.4e6) is split between the two car bodies
     assert v["K"][0, jacobs_bounce] == pytest.approx(-0.7e6)
     assert v["K"][2, jacobs_bounce] == pytest.approx(-0.7e6)
-    # by symmetry of the unit about the Jacobs bogie, its wheels carry both body halves
-    loads = v["static_wheel_loads"]
-    assert loads[2] == pytest.approx(loads[3]) and loads[2] > loads[0]
+    # statically determinate: each 30 000 kg body rests half on each of its two bogies, so an outer bogie's
+    # wheel carries (15 000 + 3 500) / 2 + 1 800 = 11 050 kg and a Jacobs-bogie wheel (30 000 + 3 500) / 2 + 1 800
+    # = 18 550 kg, times g (the lever rule, independent of the code)
+    g = derivation.GRAVITY
+    expected = np.array([11050.0, 11050.0, 18550.0, 18550.0, 11050.0, 11050.0]) * g
+    assert np.allclose(v["static_wheel_loads"], expected, rtol=1e-12, atol=0)

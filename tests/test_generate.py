@@ -87,6 +87,16 @@ def model_of(name):
     return derivation.derive(topology.load(topology.bundled()[name]))
 
 
+_LOADS = {}
+
+
+def loads_of(name):
+    """The static wheel loads of a bundled vehicle from its derivation (numeric), computed once."""
+    if name not in _LOADS:
+        _LOADS[name] = model_of(name).numeric()["static_wheel_loads"]
+    return _LOADS[name]
+
+
 @pytest.fixture(scope="module")
 def fresh(tmp_path_factory):
     """name -> (model, {backend: module}, {file name: text}): freshly generated, imported from a temporary folder."""
@@ -267,7 +277,9 @@ def test_free_text_is_an_inert_literal(tmp_path):
     for backend in emit.BACKENDS:
         module = import_file(tmp_path / f"test_car_{backend}.py", f"inert_{backend}")
         assert module.DESCRIPTION == description
-        assert np.asarray(module.static_wheel_loads(module.DEFAULTS)).sum() > 0
+        for f, key in FUNCTIONS.items():  # the description changes nothing else
+            expected = model.numeric()[key]
+            assert_close(np.asarray(getattr(module, f)(module.DEFAULTS), dtype=float).reshape(expected.shape), expected)
     assert not sentinel.exists()
 
 
@@ -298,11 +310,15 @@ def test_generated_modules_need_neither_sympy_nor_each_other(tmp_path):
                 spec = importlib.util.spec_from_file_location(path.stem, path)
                 module = importlib.util.module_from_spec(spec)
                 spec.loader.exec_module(module)
-                print(path.stem, float(module.static_wheel_loads(module.DEFAULTS)[0]))
+                print(path.stem, repr(float(module.static_wheel_loads(module.DEFAULTS)[0])))
         """)
         run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
-        assert len(run.stdout.splitlines()) == len(BUNDLED)
+        printed = dict(line.split() for line in run.stdout.splitlines())
+        assert sorted(printed) == [f"{name}_{backend}" for name in BUNDLED]
+        for name in BUNDLED:  # the blocked process computes what the derivation does
+            expected = loads_of(name)[0]
+            assert float(printed[f"{name}_{backend}"]) == pytest.approx(expected, rel=1e-12), name
 
 
 def test_load_by_name():
@@ -342,12 +358,13 @@ def test_topology_file_is_generated_once_into_the_cache(tmp_path, monkeypatch):
     script = BLOCKER.format(blocked=["sympy", "jinja2"]) + textwrap.dedent(f"""
         from runtime import vehicles
         m = vehicles.load("cars/car.toml", base_dir={str(tmp_path)!r})
-        print(m.NAME, m.static_wheel_loads(m.DEFAULTS).sum())
+        print(m.NAME, repr(float(m.static_wheel_loads(m.DEFAULTS).sum())))
     """)
     run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=120,
                          env=os.environ | {"VTSGEN_CACHE": str(cache)})
     assert run.returncode == 0, run.stderr
-    assert run.stdout.split()[0] == "test_car"
+    name, total = run.stdout.split()
+    assert name == "test_car" and float(total) == pytest.approx(reference["static_wheel_loads"].sum(), rel=1e-12)
 
 
 def test_two_processes_filling_the_cache_at_once(tmp_path):
@@ -358,6 +375,8 @@ def test_two_processes_filling_the_cache_at_once(tmp_path):
                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
     outputs = [run.communicate(timeout=120) for run in runs]
     assert [run.returncode for run in runs] == [0, 0], outputs
-    assert outputs[0][0] == outputs[1][0]
+    expected = derivation.derive(topology.load(tmp_path / "car.toml")).numeric()["static_wheel_loads"]
+    for out, _ in outputs:
+        assert np.allclose(eval(out), expected, rtol=1e-12, atol=0)  # a list literal printed by the script
     left = sorted(p.name for p in (tmp_path / "cache").rglob("*") if p.is_file() and "__pycache__" not in p.parts)
     assert left == ["test_car_casadi.py", "test_car_numpy.py"]  # no temporary file left behind

@@ -37,7 +37,8 @@ def test_band_rms_matches_validation_md(name, band, rms_mm):
 def test_fra_classes_scale_with_av_and_fall_as_omega_to_the_fourth():
     # Independent of the coded formula's shape: S(Omega) -> 0.25 Av / Omega^2 ... / Omega^4 regimes
     # of the published form, checked through their limits (cm^2 -> m^2).
-    for k, av in enumerate(ir.FRA_AV, start=1):
+    published = {1: 1.2107, 2: 1.0181, 3: 0.6816, 4: 0.5376, 5: 0.2095, 6: 0.0339}  # Av, cm^2 rad/m (FRA classes)
+    for k, av in published.items():
         s = ir.SPECTRA[f"fra{k}"]
         assert s(1e-3) * 1e-6 == pytest.approx(1e-4 * 0.25 * av, rel=1e-5)  # Omega << Omega_c: 0.25 Av / Omega^2
         assert s(1e3) * 1e12 == pytest.approx(1e-4 * 0.25 * av * 0.8245**2, rel=1e-5)  # >>: 0.25 Av Oc^2 / Omega^4

@@ -128,18 +128,26 @@ def test_an_edited_committed_bundled_module_is_not_used(tmp_path, monkeypatch):
     assert module.DEFAULTS[0] == 29600.0 and "_vtsgen_cache_" in module.__name__
 
 
-def test_the_cache_key_covers_the_topology_reader():
+def test_the_cache_key_covers_every_source_of_a_generated_module(tmp_path, monkeypatch):
+    """A change of the topology reader, its checks, the derivation, the emitter, the checksum or a template
+    changes the key of the vehicle cache. Edited in a copy of modelgen/ (the source tree is never written)."""
+    import shutil
+
     from modelgen import topology
 
-    source = Path(topology.__file__).read_bytes()
-    assert source and "topology.py" in vehicles.generator_fingerprint.__doc__ + "topology.py"
+    copy = tmp_path / "modelgen"
+    shutil.copytree(Path(topology.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(topology, "__file__", str(copy / "topology.py"))
     fingerprint = vehicles.generator_fingerprint()
-    path = Path(topology.__file__)
-    try:
-        path.write_bytes(source + b"\n# a change\n")
-        assert vehicles.generator_fingerprint() != fingerprint
-    finally:
-        path.write_bytes(source)
+    templates = sorted((copy / "templates").glob("*.j2"))
+    assert templates
+    for source in [copy / name for name in ("topology.py", "checks.py", "derivation.py", "emit.py", "checksum.py")] \
+            + templates:
+        original = source.read_bytes()
+        source.write_bytes(original + b"\n# a change\n")
+        assert vehicles.generator_fingerprint() != fingerprint, source.name
+        source.write_bytes(original)
+    assert vehicles.generator_fingerprint() == fingerprint
 
 
 # --- clobbering and stale temporary files -------------------------------------------------------------------

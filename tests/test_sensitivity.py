@@ -80,7 +80,7 @@ def flat(result, part, name=None):
 
 
 STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3, "track.mass_per_length": 1e-3,
-         "contact.hertz_constant": 1e-3}  # relative; others 1e-4
+         "contact.hertz_constant": 1e-3, "contact.wheel_radius": 1e-3}  # relative; others 1e-4
 
 
 def check_against_differences(sc, result, names):
@@ -242,12 +242,18 @@ def test_fe_track(monkeypatch, tmp_path):
         fd = central_difference(sc, name, value, 1e-3 * value)
         exact = flat(result, "gradient", name)
         assert np.abs(exact - fd).max() / np.abs(fd).max() < 1e-5, name
-    modulus = flat(result, "elasticity", "track.layers[0].youngs_modulus")
-    assert np.all(np.isfinite(modulus)) and np.abs(modulus).max() > 0.01
+    # the modulus by the code's central differences (relative step 1e-4) against the test's Richardson-extrapolated
+    # ones at ten times the step: where the output depends on it (|elasticity| > 0.01) they agree to 1e-5
+    modulus = 1.5e8
+    fd = central_difference(sc, "track.layers[0].youngs_modulus", modulus, 1e-3 * modulus)
+    given = flat(result, "gradient", "track.layers[0].youngs_modulus")
+    significant = np.abs(flat(result, "elasticity", "track.layers[0].youngs_modulus")) > 0.01
+    assert significant.any() and np.max(np.abs(given - fd)[significant] / np.abs(fd)[significant]) < 1e-5
     full = scenario.load(fe_case("full"))
     with pytest.raises(S.InputError, match="formulation"):
         runtime.sensitivity(full, wrt=["train.speed_kmh"], of=OUTPUTS)
-    assert runtime.sensitivity(full, wrt=["track.damping_ratio"], of=OUTPUTS)["value"]
+    check_against_differences(full, runtime.sensitivity(full, wrt=["track.damping_ratio"], of=OUTPUTS),
+                              ["track.damping_ratio"])
 
 
 def test_command_writes_the_pinned_json_and_a_tornado_chart(tmp_path, capsys):
@@ -313,16 +319,13 @@ def test_hertz_gradient_equals_central_differences_and_reverse(correction):
 
 
 def test_hertz_constant_and_wheel_radius():
-    """G matters at a dip; the wheel radius through G = 4.57e-8 R^-0.149 equals G's gradient times dG/dR."""
+    """G matters at a dip; the wheel radius, through G = 4.57e-8 R^-0.149, against differences of the simulation."""
     sc = scenario.load(base(contact=HERTZ | {"hertz_constant": 5.0e-8}, irregularity=DIP))
-    result = runtime.sensitivity(sc, wrt=["contact.hertz_constant"], of=OUTPUTS)
-    check_against_differences(sc, result, ["contact.hertz_constant"])
+    check_against_differences(sc, runtime.sensitivity(sc, wrt=["contact.hertz_constant"], of=OUTPUTS),
+                              ["contact.hertz_constant"])
     by_radius = scenario.load(base(contact=HERTZ | {"wheel_radius": 0.45}, irregularity=DIP))
-    G = by_radius.contact.constant
-    via = runtime.sensitivity(by_radius.replaced({"contact.hertz_constant": G}), wrt=["contact.hertz_constant"], of=OUTPUTS)
-    radius = runtime.sensitivity(by_radius, wrt=["contact.wheel_radius"], of=OUTPUTS)
-    assert np.allclose(flat(radius, "gradient", "contact.wheel_radius"),
-                       flat(via, "gradient", "contact.hertz_constant") * -0.149 * G / 0.45, rtol=1e-10, atol=0)
+    check_against_differences(by_radius, runtime.sensitivity(by_radius, wrt=["contact.wheel_radius"], of=OUTPUTS),
+                              ["contact.wheel_radius"])
 
 
 def test_hertz_rest_start_warns_when_a_contact_opens():

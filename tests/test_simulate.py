@@ -111,8 +111,9 @@ def test_two_axle_wagon_against_an_independent_solution(formulation):
     ds = simulate(data)
     assert np.allclose(ds.time, times)
     rail, acc = ds.rail_deflection[:, 0].values, ds.carbody_acceleration[:, 0].values
-    assert np.abs(rail - ref_rail).max() < 2e-3 * np.abs(ref_rail).max()
-    assert np.abs(acc - ref_acc).max() < 5e-3 * np.abs(ref_acc).max()
+    # found: 2.5e-5 and 6e-5 of the peaks (Newmark's period error at dt = 1e-4 against DOP853 at 1e-10)
+    assert np.abs(rail - ref_rail).max() < 1e-4 * np.abs(ref_rail).max()
+    assert np.abs(acc - ref_acc).max() < 2.5e-4 * np.abs(ref_acc).max()
 
 
 def test_newmark_order_is_two():
@@ -128,10 +129,7 @@ def test_newmark_order_is_two():
     reference = rail(fine)
     errors = [np.abs(rail(dt) - reference).max() for dt in steps]
     slope = np.polyfit(np.log(steps), np.log(errors), 1)[0]
-    from runtime.newmark import Newmark
-
-    assert Newmark(steps[0]).order == 2  # average acceleration: beta = 1/4, gamma = 1/2
-    assert abs(slope - Newmark(steps[0]).order) < 0.15, (slope, errors)
+    assert abs(slope - 2) < 0.15, (slope, errors)  # average acceleration (beta = 1/4, gamma = 1/2) is second order
 
 
 def test_quasi_static_deflection_equals_the_static_solution():
@@ -201,7 +199,11 @@ def test_result_file_and_summary(tmp_path):
     rate = (ds.static_wheel_load - ds.wheel_load) / ds.static_wheel_load
     assert np.allclose(rate.transpose("time", "wheel"), ds.wheel_unloading_rate)
     peaks = json.loads(summary.read_text())
-    assert peaks["peak_rail_deflection"]["100.0"] == pytest.approx(float(ds.rail_deflection.where(ds.in_window_probe == 1).max()))
+    # a probe's sample counts while any wheel, at x0 + V t, is inside the window the summary states
+    x = ds.wheel_start_position.values[None, :] + float(ds.attrs["speed"]) * ds.time.values[:, None]
+    any_inside = ((x >= peaks["window"]["start"]) & (x <= peaks["window"]["end"])).any(axis=1)
+    assert peaks["peak_rail_deflection"]["100.0"] == pytest.approx(float(ds.rail_deflection.values[any_inside, 0].max()),
+                                                                   rel=1e-12)
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
         "carbody_acceleration.png", "carbody_acceleration_psd.png", "rail_deflection.png", "wheel_load.png",
         "wheel_unloading_rate.png"]
@@ -279,7 +281,11 @@ def test_irregularity_command_and_indices_in_the_summary(tmp_path):
     x = np.array([float(line.split(",")[0]) for line in lines])
     sc = scenario.load(path)
     assert x[0] == pytest.approx(sc.run_positions()[0]) and x[-1] >= sc.run_positions()[-1] - 1e-9
-    assert (tmp_path / "sample.png").stat().st_size > 0
+    columns = np.array([[float(v) for v in line.split(",")] for line in lines])
+    for column, exact in zip(columns.T[1:], sc.irregularity.profile(x)):  # the sample and its derivatives
+        assert np.allclose(column, exact, rtol=1e-9, atol=1e-12 * np.abs(exact).max())
+    png = (tmp_path / "sample.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and int.from_bytes(png[16:20], "big") > 500  # a picture, some 1000 px wide
     from runtime import results
 
     summary = results.summary(simulate(sc))
@@ -346,9 +352,10 @@ def test_streaming_to_disk_in_blocks_gives_the_in_memory_result(tmp_path, monkey
     streamed.close()
 
 
-def test_moving_sprung_mass_reproduces_the_published_values(tmp_path):
-    """Biggs' sprung mass on a simply supported beam (Yang & Yau 1997; docs/validation.md sec. 2):
-    max midspan deflection 2.407 mm, max vehicle acceleration 0.148 m/s^2. The single sprung mass
+def test_moving_sprung_mass_against_an_independent_integration(tmp_path):
+    """Biggs' sprung mass on a simply supported beam in Yang & Yau's (1997) set-up: max midspan deflection
+    2.407 mm, max vehicle acceleration 0.148 m/s^2, figures computed for this project by an independent
+    integration (docs/validation.md sec. 2), not read in the papers. The single sprung mass
     is a body on two light wheelsets 0.2 m apart, each with half the spring."""
     (tmp_path / "sprung.toml").write_text("""
 [vehicle]

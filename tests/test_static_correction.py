@@ -42,26 +42,26 @@ def run(speed_kmh, start, duration, **track):
 @pytest.mark.parametrize("correction", [True, False])
 def test_quasi_static_pass_gives_the_full_static_fe_deflection(correction):
     """10 km/h: at every sample the rail deflection at each probe equals the direct static solve of
-    the discrete FE model under the wheel loads at the wheels' positions, within 3 % of the peak
-    (found: 0.4 %). With the 100 modes alone the wheels miss 40-50 % of it on the embankment and
+    the discrete FE model under the wheel loads at the wheels' positions, within 1 % of the peak
+    (found: 0.39 %), and its peak within 0.05 % (found: 0.013 %). With the 100 modes alone the wheels miss 40-50 % of it on the embankment and
     all of it over the structure."""
     sc, ds = run(10.0, 12.0, 25.0 / (10.0 / 3.6), static_correction=correction)
     x = ds.wheel_start_position.values[None, :] + sc.speed * ds.time.values[:, None]
     static = np.array([sc.track.static_rail_deflection(xw, P, PROBES) for xw, P in zip(x, ds.wheel_load.values)])
     error = np.abs(ds.rail_deflection.values - static).max(axis=0) / static.max(axis=0)
     if correction:
-        assert np.all(error < 0.03), error
-        assert np.allclose(ds.rail_deflection.max("time"), static.max(axis=0), rtol=3e-3)
+        assert np.all(error < 0.01), error
+        assert np.allclose(ds.rail_deflection.max("time"), static.max(axis=0), rtol=5e-4)
     else:
         assert np.all(error > 0.35) and error[2] > 0.99, error
 
 
 def test_converged_in_modes_at_200_kmh():
-    """The peak rail deflection at each probe with 100 and with 400 modes (73 and 160 Hz) within 2 %
-    (found: 0.1 %); without the correction 6-9 % apart, and far below."""
+    """The peak rail deflection at each probe with 100 and with 400 modes (73 and 160 Hz) within 0.3 %
+    (found: 0.096 %); without the correction 6-9 % apart, and far below."""
     peaks = {(n, c): run(200.0, 0.0, 33.0 / (200 / 3.6), modes=n, static_correction=c)[1].rail_deflection.max("time")
              for n in (100, 400) for c in (True, False)}
-    assert np.allclose(peaks[(100, True)], peaks[(400, True)], rtol=0.02)
+    assert np.allclose(peaks[(100, True)], peaks[(400, True)], rtol=3e-3)
     assert np.all(np.abs(peaks[(100, False)] / peaks[(400, False)] - 1) > 0.03)
 
 

@@ -1,6 +1,7 @@
 """Sweeps on real Dask processes on loopback: same results as one by one, worker and client kills."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -54,21 +55,70 @@ def vtsgen(*args, **kw):
                             stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
 
 
-def test_local_cluster_gives_the_same_summary_as_one_by_one(scenario_file, tmp_path):
+@pytest.fixture(scope="module")
+def cluster():
+    """One local Dask cluster (two worker processes) for the sweeps that kill nothing."""
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as c:
+        yield c.scheduler_address
+
+
+def test_each_row_is_the_summary_of_its_case_simulated_alone(scenario_file, tmp_path):
+    """The sweep on its default local cluster: every row of summary.csv holds, for its case, the values of
+    results.summary(runtime.simulate(the scenario with that case's changes)) run here in the test process."""
+    from runtime import results
+    from runtime.simulation import simulate
+
     out = tmp_path / "dask"
     sweep.sweep(scenario_file, VARY[1::2], out, workers=2, progress=False)
+    found = rows(out)
+    assert len(found) == 6 and {r["status"] for r in found} == {"done"}
     sc = scenario.load(scenario_file)
-    grid, cases = sweep.parse_vary(VARY[1::2], sc, None)
-    serial = tmp_path / "serial"
-    (serial / "cases").mkdir(parents=True)
-    rows_by_id = {}
-    for case in cases:
-        row = sweep.run_case(sc.data, sc.source, str(sc.base_dir), case, str(serial))
-        assert row["status"] == "done" and row["case_id"] == case.id
-        rows_by_id[case.id] = row
-    sweep.write_summary(serial, grid, cases, rows_by_id)
-    assert (out / "summary.csv").read_text() == (serial / "summary.csv").read_text()
-    assert len(rows(out)) == 6 and {r["status"] for r in rows(out)} == {"done"}
+    speeds, masses = {r["train.speed_kmh"] for r in found}, {r["parameters.double_deck_coach.carbody.mass"] for r in found}
+    assert speeds == {"150", "200", "250"} and masses == {"26000", "30000"}
+    for row in found[::5]:  # the first and the last case
+        changes = {"train.speed_kmh": float(row["train.speed_kmh"]),
+                   "parameters.double_deck_coach.carbody.mass": float(row["parameters.double_deck_coach.carbody.mass"])}
+        alone = results.summary(simulate(sc.replaced(changes)))
+        expected = {f"peak_carbody_acceleration[{v}]": x for v, x in alone["peak_carbody_acceleration"].items()}
+        expected |= {f"peak_wheel_unloading_rate[{w}]": x for w, x in alone["peak_wheel_unloading_rate"].items()}
+        expected |= {f"peak_rail_deflection[{p}]": x for p, x in alone["peak_rail_deflection"].items()}
+        expected |= {f"{index}[{v}]": x for v, ride in alone["ride"].items() for index, x in ride.items()}
+        assert len(expected) == 1 + 4 + 1 + 2
+        assert any(value is not None for value in expected.values())
+        for column, value in expected.items():  # not counted (None) is an empty cell
+            assert (row[column] == "") if value is None else float(row[column]) == pytest.approx(value, rel=1e-12), column
+
+
+def test_seeds_plot_and_manifest(tmp_path, cluster, capsys):
+    """--seeds N adds N irregularity seeds to the grid (from the scenario's), --plot draws each output against
+    each varied key, and manifest.json records the scenario, the grid, the cases and the versions."""
+    from runtime.cli import main
+
+    path = tmp_path / "psd.toml"
+    path.write_text(SCENARIO.format(duration=0.3).replace(
+        'kind = "harmonic"\namplitude = 0.001\nwavelength = 10.0',
+        'kind = "psd"\nspectrum = "german_low"\nseed = 7\nwavelength_min = 2.0\nwavelength_max = 30.0'))
+    out, plots = tmp_path / "out", tmp_path / "plots"
+    assert main(["sweep", str(path), "--vary", "train.speed_kmh=150,200", "--seeds", "2", "--out", str(out),
+                 "--scheduler", cluster, "--plot", str(plots), "--quiet"]) == 0
+    found = rows(out)
+    assert sorted((r["train.speed_kmh"], r["irregularity.seed"]) for r in found) == \
+        [("150", "7"), ("150", "8"), ("200", "7"), ("200", "8")]
+    assert {r["status"] for r in found} == {"done"}
+    first = {r["irregularity.seed"]: r for r in found if r["train.speed_kmh"] == "150"}
+    column = "peak_wheel_unloading_rate[0:bogies[0].wheelsets[0]]"
+    assert first["7"][column] and first["7"][column] != first["8"][column]  # another sample, another response
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["scenario"] == path.read_text() and manifest["source"] == str(path)
+    assert manifest["grid"] == {"train.speed_kmh": [150, 200], "irregularity.seed": [7, 8]}
+    assert sorted(manifest["cases"]) == sorted(r["case_id"] for r in found)
+    assert {"vtsgen", "numpy", "dask"} <= set(manifest["versions"])
+    drawn = sorted(p.name for p in plots.iterdir())
+    assert "peak_wheel_unloading_rate__vs__train.speed_kmh.png" in drawn
+    assert "peak_wheel_unloading_rate__vs__irregularity.seed.png" in drawn
+    assert all((plots / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for name in drawn)
 
 
 def finished(out):
@@ -142,10 +192,10 @@ def test_a_client_killed_with_sigkill_resumes(tmp_path):
     assert sorted(p.name for p in (out / "cases").iterdir()) == sorted(p.name for p in finished(out))
 
 
-def test_a_failing_case_is_recorded_and_the_others_finish(scenario_file, tmp_path):
+def test_a_failing_case_is_recorded_and_the_others_finish(scenario_file, tmp_path, cluster):
     out = tmp_path / "out"
     # an amplitude of 1e300 makes the state overflow: that case fails, the other runs
-    sweep.sweep(scenario_file, ["irregularity.amplitude=0.001,1e300"], out, workers=1, progress=False)
+    sweep.sweep(scenario_file, ["irregularity.amplitude=0.001,1e300"], out, scheduler=cluster, progress=False)
     status = {r["irregularity.amplitude"]: (r["status"], r["error"]) for r in rows(out)}
     assert status["0.001"] == ("done", "")
     assert status["1e+300"][0] == "failed" and "non-finite" in status["1e+300"][1]
@@ -158,12 +208,12 @@ def test_a_failing_case_is_recorded_and_the_others_finish(scenario_file, tmp_pat
     ([], "the grid is empty"),
     (["--vary", "train.speed_kmh=100", "--scheduler", "tcp://127.0.0.1:9"], "no Dask scheduler answers"),
 ])
-def test_bad_input_exits_2_and_writes_nothing(scenario_file, tmp_path, args, words):
+def test_bad_input_exits_2_and_writes_nothing(scenario_file, tmp_path, args, words, capsys, monkeypatch):
+    from runtime.cli import main
+
+    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT", "0.5s")  # nothing listens on port 9: no need to wait long
     out = tmp_path / "out"
-    start = time.time()
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "sweep", str(scenario_file), *args, "--out", str(out)],
-                         capture_output=True, text=True, timeout=60)
-    assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
-    assert words in run.stderr
+    assert main(["sweep", str(scenario_file), *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
     assert not out.exists()
-    assert time.time() - start < 20

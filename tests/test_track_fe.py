@@ -411,8 +411,32 @@ def test_fe_track_runs_through_the_simulation(tmp_path, monkeypatch, formulation
     for name in ("displacement", "modal_coordinate", "wheel_load", "rail_deflection"):
         scale = np.abs(dense[name].values).max()
         assert scale > 0 and np.abs(compiled[name].values - dense[name].values).max() < 1e-9 * scale
-    assert compiled.rail_deflection.max() > 0  # the train loads the rail downward
-    assert float(compiled.subgrade_stress.max()) > 0  # and compresses the subgrade
+    # the subgrade deflection at a mesh node is the modal sum of the mode vectors' values there plus the
+    # static response to the wheel loads that the modes leave out: here from a direct sparse solve of
+    # K u = H(x_w)^T per wheel position (not the code's solve by reciprocity), less its modal part
+    import scipy.sparse.linalg as sla
+
+    from runtime import scenario
+
+    track = scenario.load(data).track
+    node = (int(np.flatnonzero(np.isclose(track.grid.x, 10.0))[0]), int(np.flatnonzero(np.isclose(track.grid.depth, 0.5))[0]))
+    omega, vectors = track.eigen
+    ud = track.mesh.ud[node]
+    modal = compiled.modal_coordinate.values @ vectors[:, ud]
+    free = track.mesh.free
+    x = compiled.wheel_start_position.values[None, :] + compiled.attrs["speed"] * compiled.time.values[:, None]
+    samples = np.arange(0, compiled.sizes["time"], 25)
+    K = track.free_matrices[0]
+    expected = modal[samples].copy()
+    position = np.flatnonzero(free == ud)[0]
+    for row, t in enumerate(samples):
+        H = track.mesh.rail_interpolation(x[t])[:, free].toarray().T  # (free, W)
+        static = sla.spsolve(K, H)[position]
+        rail_modes = track.shapes(x[t])[0]  # (N, W)
+        residual = static - (vectors[:, ud] / omega**2) @ rail_modes
+        expected[row] += residual @ compiled.wheel_load.values[t]
+    got = compiled.subgrade_deflection.values[samples, 0]
+    assert np.abs(got - expected).max() < 1e-9 * np.abs(expected).max()
 
 
 
