@@ -90,7 +90,10 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
                 progress_module.bar(sc.steps, "step", "simulate") as bar:
             for i0 in range(0, sc.steps, CHUNK):
                 n = min(CHUNK, sc.steps - i0)
-                u, v, a, rows, failed = step.advance(i0, n, u, v, a, sc.every)
+                try:
+                    u, v, a, rows, failed = step.advance(i0, n, u, v, a, sc.every)
+                except SimulationError as exc:  # a contact solve that did not converge: name the scenario
+                    raise SimulationError(f"{sc.source}: {exc}") from None
                 if failed >= 0:
                     i = i0 + failed + 1
                     raise SimulationError(f"{sc.source}: the state became non-finite at step {i} "

@@ -132,6 +132,34 @@ duration = 1.0
     assert summary["window"]["start"] <= first["position"] <= summary["window"]["end"]
 
 
+def test_the_default_window_and_which_samples_count():
+    """The default window is the section less 20 m at each end; when the run carries the head of the train
+    into the far margin, its far edge moves back by the train's wheel span. A wheel's sample counts while it
+    is inside, a vehicle's while all its wheels are, a probe's while any wheel is (positions x0 + V t)."""
+    data = {"train": {"vehicles": ["china_star_power_car", "double_deck_coach"], "speed_kmh": 100.0, "start": 30.0},
+            "track": {**BEAM, "length": 200.0, "modes": 40}, "solver": {"dt": 5e-4, "duration": 2.0},
+            "output": {"probes": [100.0], "every": 20}}
+    short = scenario.load(data)  # the head reaches 30 + 55.6 m: far from the exit
+    assert (short.window.start, short.window.end) == (20.0, 180.0)
+    to_the_end = scenario.load({**data, "solver": {"dt": 5e-4, "duration": 6.0}})  # the head reaches 196.7 m
+    span = float(to_the_end.train.x0.max() - to_the_end.train.x0.min())
+    assert to_the_end.window.start == 20.0 and to_the_end.window.end == pytest.approx(180.0 - span, abs=1e-12)
+    ds = simulate(to_the_end)
+    x = to_the_end.train.x0[None, :] + to_the_end.speed * ds.time.values[:, None]
+    wheel = (x >= 20.0) & (x <= 180.0 - span)
+    owner = np.array([int(w.split(":")[0]) for w in ds.wheel.values])
+    vehicle = np.stack([wheel[:, owner == k].all(axis=1) for k in range(2)], axis=1)
+    assert np.array_equal(ds.in_window_wheel.values == 1, wheel)
+    assert np.array_equal(ds.in_window_vehicle.values == 1, vehicle)
+    assert np.array_equal(ds.in_window_probe.values == 1, wheel.any(axis=1))
+    assert wheel.any() and not wheel.all() and vehicle[:, 1].any()
+    # in half a second the coach never has all its wheels inside: its indices are "not counted", not 0 or pass
+    summary = results.summary(simulate(scenario.load({**data, "solver": {"dt": 5e-4, "duration": 0.5}})))
+    coach = {r["index"]: r["status"] for r in summary["assessment"] if r["item"] == "1:double_deck_coach"}
+    assert coach == {"sperling_w": "not counted", "wk_rms": "not counted", "carbody_acceleration_peak": "not counted"}
+    assert summary["peak_carbody_acceleration"]["1:double_deck_coach"] is None
+
+
 BAD_WINDOWS = [([30.0, 20.0], "empty or reversed"), ([10.0, 10.0], "empty or reversed"),
                ([-5.0, 50.0], "leaves the track section"), ([10.0, 500.0], "leaves the track section"),
                (["a", 50.0], "two finite numbers"), ([10.0], "two finite numbers"), (40.0, "two finite numbers"),

@@ -259,3 +259,23 @@ def test_the_paper_formulation_is_refused_with_hertz_contact():
         scenario.load({**DIP, "solver": {**DIP["solver"], "formulation": "paper"}})
     # the default G from the default wheel radius, 0.43 m, by Zhai's G = 4.57e-8 R^-0.149 (docs/validation.md sec. 10)
     assert scenario.load(DIP).contact.constant == pytest.approx(4.57e-8 * 0.43**-0.149, rel=1e-15)
+
+
+def test_a_contact_solve_that_does_not_converge_ends_with_exit_1_naming_the_step(tmp_path, capsys, monkeypatch):
+    """The compiled step's Newton iterations cut to one: the contact solve cannot converge once the wheels meet
+    the dip; the command ends with exit 1, names the file, the step and its time, and leaves no output."""
+    from runtime import compiled
+
+    monkeypatch.setattr(compiled, "MAX_ITERATIONS", 1)
+    path = tmp_path / "dip.toml"
+    path.write_text(as_toml(DIP))
+    out = tmp_path / "r.nc"
+    assert main(["simulate", str(path), "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    import re
+
+    found = re.search(rf"{re.escape(str(path))}: the Hertz contact did not converge at step (\d+) \(t = ([0-9.e-]+) s\)", err)
+    assert found and "Traceback" not in err, err
+    step, time = int(found.group(1)), float(found.group(2))
+    assert time == pytest.approx(step * 2e-5, rel=1e-5) and 1 < step < 0.1 / 2e-5
+    assert not out.exists()

@@ -173,3 +173,28 @@ def test_articulated_unit_shares_the_jacobs_bogie():
     g = derivation.GRAVITY
     expected = np.array([11050.0, 11050.0, 18550.0, 18550.0, 11050.0, 11050.0]) * g
     assert np.allclose(v["static_wheel_loads"], expected, rtol=1e-12, atol=0)
+
+
+def test_derive_prints_the_equations_as_text_latex_and_json(capsys):
+    """``vtsgen derive``: the wagon's equations by hand (a body on two wheelsets at +-4.5 m), read back from
+    each output form: the text's bounce row, the LaTeX equations, and the JSON matrices as SymPy strings."""
+    import json
+
+    from runtime.cli import main
+
+    assert main(["derive", "two_axle_wagon"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("two_axle_wagon: 2 DOFs, 2 wheels")
+    assert "[carbody.bounce]" in text and "[carbody.pitch]" in text and "z_c = carbody.bounce (m)" in text
+    assert main(["derive", "two_axle_wagon", "--latex"]) == 0
+    latex = capsys.readouterr().out
+    assert latex.count("\\begin{equation}") == 4 and "\\ddot{z}_{c}" in latex and "\\ddot{\\varphi}_{c}" in latex
+    assert main(["derive", "two_axle_wagon", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["dofs"] == ["carbody.bounce", "carbody.pitch"] and data["wheels"] == ["wheelsets[0]", "wheelsets[1]"]
+    K1a, K1b, la, lb = sp.symbols("K_1w1 K_1w2 l_w1 l_w2")
+    by_hand = sp.Matrix([[K1a + K1b, K1a * la + K1b * lb], [K1a * la + K1b * lb, K1a * la**2 + K1b * lb**2]])
+    assert sp.simplify(sp.Matrix(sp.sympify(data["K"])) - by_hand) == sp.zeros(2, 2)
+    assert sp.Matrix(sp.sympify(data["Kc"])) == sp.Matrix([[K1a, K1b], [K1a * la, K1b * lb]])
+    g = derivation.GRAVITY  # 20 000 kg body on two wheelsets of 2 400 kg, symmetric: 10 000 + 2 400 kg per wheel
+    assert np.allclose(data["static_wheel_loads_at_defaults"], [12400.0 * g] * 2, rtol=1e-12)

@@ -374,3 +374,74 @@ def test_bad_override_and_several_problems_at_once(tmp_path, capsys):
     assert "needs rail probes" in err and "'x.y' names vehicle 'x'" in err and "track.modes" in err
 
 
+
+
+def test_the_reverse_sweep_across_checkpoint_segments(monkeypatch):
+    """With a checkpoint every 30 steps, 200 steps are 7 segments, each recomputed from its checkpoint: the
+    reverse gradient still equals the forward one, and no segment holds more than CHUNK + 1 states (the
+    memory of a segment, not of the run)."""
+    sc = scenario.load(base())
+    names = [KINDS["mass"], KINDS["speed"], "track.foundation_stiffness"]
+    forward = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="forward")
+    monkeypatch.setattr(S, "CHUNK", 30)
+    held = []
+    adjoint = tangent.adjoint
+
+    def recording(times, r, dr, ddr, r3, states, *rest):
+        held.append(len(states))
+        return adjoint(times, r, dr, ddr, r3, states, *rest)
+
+    monkeypatch.setattr(tangent, "adjoint", recording)
+    reverse = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="reverse")
+    assert len(held) == 7 and max(held) == 31
+    for name in names:
+        f, r = flat(forward, "gradient", name), flat(reverse, "gradient", name)
+        assert np.abs(f - r).max() <= 1e-8 * np.abs(f).max(), name
+
+
+def test_auto_takes_the_sweep_with_fewer_directions(monkeypatch):
+    """forward (one tangent a parameter) while the parameters are no more than the output entries plus 2 (the
+    reverse sweep's two primal passes), else reverse (one adjoint an output entry)."""
+    class Chosen(Exception):
+        pass
+
+    def sweep(mode):
+        def run(self):
+            raise Chosen(mode)
+        return run
+
+    monkeypatch.setattr(S.Sweeps, "forward", sweep("forward"))
+    monkeypatch.setattr(S.Sweeps, "reverse", sweep("reverse"))
+    sc = scenario.load(base())
+    chosen = []
+    for count in (1, 3, 4):  # parameters, against one output entry (one vehicle): 1 and 3 <= 1 + 2, 4 > 3
+        with pytest.raises(Chosen) as info:
+            runtime.sensitivity(sc, wrt=list(KINDS.values())[:count], of=["carbody_acceleration_rms"])
+        chosen.append(str(info.value))
+    assert chosen == ["forward", "forward", "reverse"]
+
+
+def test_a_parameter_applies_to_every_car_of_its_type():
+    """Two coaches and a power car: ``double_deck_coach.carbody.mass`` moves both coaches, in the gradient as in
+    the differences (which replace the value for the type)."""
+    data = base(train={"vehicles": ["double_deck_coach", "china_star_power_car", "double_deck_coach"],
+                       "speed_kmh": 250.0, "start": 95.0}, track=dict(TRACK, length=120.0, modes=30),
+                output={"probes": [60.0], "every": 2, "window": [10.0, 110.0]})
+    sc = scenario.load(data)
+    name = "double_deck_coach.carbody.mass"
+    result = runtime.sensitivity(sc, wrt=[name], of=OUTPUTS)
+    check_against_differences(sc, result, [name])
+    gradient = result["gradient"]["carbody_acceleration_rms"][name]
+    assert abs(gradient[0]) > 0 and abs(gradient[2]) > 0  # each coach's own mass
+
+
+@pytest.mark.parametrize("track", ["no correction", "hertz"])
+def test_fe_track_without_the_correction_and_with_hertz_contact(track, monkeypatch, tmp_path):
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    data = fe_case(correction=track != "no correction")
+    if track == "hertz":
+        data["contact"] = HERTZ
+        data["solver"] = {k: v for k, v in data["solver"].items() if k != "formulation"}
+    sc = scenario.load(data)
+    names = ["track.damping_ratio", "two_axle_wagon.wheelsets[0].primary.stiffness", "two_axle_wagon.carbody.mass"]
+    check_against_differences(sc, runtime.sensitivity(sc, wrt=names, of=OUTPUTS), names)

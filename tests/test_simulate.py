@@ -152,14 +152,43 @@ def test_quasi_static_deflection_equals_the_static_solution():
         assert np.allclose(ds.rail_deflection[i].values, static, rtol=1e-3, atol=1e-4 * static.max())
 
 
-@pytest.mark.parametrize("formulation", ["paper", "full"])
-def test_structured_step_equals_the_dense_baseline(formulation):
+@pytest.mark.parametrize("formulation, correction", [("paper", True), ("full", True), ("paper", False)])
+def test_structured_step_equals_the_dense_baseline(formulation, correction):
+    """Three vehicle kinds, both formulations; ("paper", False) is the paper's own model (no static
+    correction), whose compiled step takes the symmetric (Cholesky) form: found within 4e-12."""
     data = base(train={"vehicles": ["china_star_power_car", "six_axle_locomotive", "articulated_pair"], "start": 30.0},
-                solver={"formulation": formulation, "duration": 0.1})
+                solver={"formulation": formulation, "duration": 0.1}, track={"static_correction": correction})
     structured, dense = simulate(data), simulate(data, stepper=DenseStepper)
     for name in ("displacement", "modal_coordinate", "wheel_load"):
         scale = np.abs(dense[name].values).max()
-        assert np.abs(structured[name].values - dense[name].values).max() < 1e-9 * scale
+        assert np.abs(structured[name].values - dense[name].values).max() < (1e-9 if correction else 1e-10) * scale
+
+
+def test_vehicles_are_placed_nose_to_tail_by_length_and_front():
+    """Wheel w of vehicle k starts at start - (lengths of the vehicles ahead) - FRONT_k + offset_w, with the
+    lengths, fronts and offsets read from the topology files here (not from the generated modules)."""
+    import tomllib
+
+    names = ["china_star_power_car", "articulated_pair", "double_deck_coach"]
+    sc = scenario.load(base(train={"vehicles": names, "start": 55.0}, solver={"duration": 0.01}))
+    expected, front = [], 55.0
+    for name in names:
+        top = tomllib.loads((ROOT / f"modelgen/vehicles/{name}.toml").read_text())
+        length = top["vehicle"]["length"]
+        reference = front - top["vehicle"].get("front", length / 2)
+        bogies = top.get("bogies", [])
+        expected += [reference + b["offset"] + w["offset"] for b in bogies for w in b["wheelsets"]]
+        front -= length
+    assert np.allclose(sc.train.x0, expected, rtol=0, atol=1e-12)
+    assert np.all(np.diff(sc.train.x0) < 0)  # front to back
+
+
+def test_overrides_apply_to_every_car_of_the_type():
+    data = base(train={"vehicles": ["double_deck_coach", "china_star_power_car", "double_deck_coach"], "start": 55.0},
+                parameters={"double_deck_coach.carbody.mass": 31000.0}, solver={"duration": 0.01})
+    sc = scenario.load(data)
+    mass = [p[list(m.PARAMETERS).index("carbody.mass")] for m, p in zip(sc.modules, sc.parameters)]
+    assert mass == [31000.0, 59364.2, 31000.0]
 
 
 @pytest.mark.parametrize("initial, order", [("rest", 1), ("static", 2)])
@@ -194,11 +223,25 @@ def test_result_file_and_summary(tmp_path):
     assert ds.rail_deflection.dims == ("time", "probe") and ds.displacement.dims == ("time", "dof")
     assert ds.modal_coordinate.dims == ("time", "mode")
     assert "speed_kmh = 300.0" in ds.attrs["scenario"]
+    from modelgen import version
+
+    assert ds.attrs["vtsgen_version"] == version()
+    # the pitch acceleration of the first car body is the second time derivative of its pitch (central differences)
+    pitch = ds.displacement.sel(dof="0:carbody.pitch").values
+    dt = float(ds.time[1] - ds.time[0])
+    second = (pitch[2:] - 2 * pitch[1:-1] + pitch[:-2]) / dt**2
+    recorded = ds.carbody_pitch_acceleration.values[1:-1, 0]
+    assert ds.carbody_pitch_acceleration.dims == ("time", "vehicle") and ds.carbody_pitch_acceleration.attrs["units"] == "rad/s^2"
+    assert np.abs(second - recorded).max() < 0.01 * np.abs(recorded).max()
     assert set(json.loads(ds.attrs["vehicle_models"])) == {"china_star_power_car", "double_deck_coach"}
     # the unloading rate is (P_static - P) / P_static, Eq. (20) with the codes' sign
     rate = (ds.static_wheel_load - ds.wheel_load) / ds.static_wheel_load
     assert np.allclose(rate.transpose("time", "wheel"), ds.wheel_unloading_rate)
     peaks = json.loads(summary.read_text())
+    assert (ds.attrs["window_start"], ds.attrs["window_end"]) == (peaks["window"]["start"], peaks["window"]["end"])
+    assert ds.attrs["window"] == peaks["window"]["label"]
+    statuses = {(r["item"], r["index"]): r["status"] for r in peaks["assessment"]}
+    assert statuses[("probe 100.0 m", "rail_deflection_peak")] == "no limit"  # no limit is quoted for it
     # a probe's sample counts while any wheel, at x0 + V t, is inside the window the summary states
     x = ds.wheel_start_position.values[None, :] + float(ds.attrs["speed"]) * ds.time.values[:, None]
     any_inside = ((x >= peaks["window"]["start"]) & (x <= peaks["window"]["end"])).any(axis=1)
@@ -382,3 +425,19 @@ primary = { stiffness = 797.5e3, damping = 0.0 }
     ds = simulate(sc)
     assert float(ds.rail_deflection.max()) == pytest.approx(2.407e-3, rel=2e-3)
     assert float(np.abs(ds.carbody_acceleration).max()) == pytest.approx(0.148, rel=5e-3)
+
+
+def test_the_step_flushes_subnormal_numbers_to_zero():
+    """A free vibration left behind decays toward subnormal numbers, whose arithmetic is many times slower:
+    the Newmark update sets every dynamic value below 1e-200 in magnitude to zero, and keeps the rest."""
+    from runtime import compiled
+    from runtime.newmark import Newmark
+
+    nm = Newmark(1e-3)
+    s = compiled.Step(0.0, 0.0, *nm.coefficients, nm.dt, nm.gamma, 0.0, 0.0)
+    u, v, a = np.array([1e-250, 1e-3, 0.0]), np.array([1e-250, 2e-3, 0.0]), np.zeros(3)
+    new = np.array([1e-260, 1.5e-3, 7.0])
+    compiled._newmark_update(u, v, a, new, 2, s)
+    assert u[0] == 0.0 and v[0] == 0.0 and a[0] == 0.0  # flushed
+    assert u[1] == 1.5e-3 and v[1] != 0.0 and a[1] != 0.0  # kept
+    assert (u[2], v[2], a[2]) == (7.0, 0.0, 0.0)  # algebraic: set, rates zero
