@@ -1,6 +1,7 @@
 """Scenario dicts written as TOML files for the command-line tests."""
 
 import json
+from dataclasses import dataclass
 
 
 def as_toml(data: dict) -> str:
@@ -19,3 +20,32 @@ def as_toml(data: dict) -> str:
         lines.append(f"[{name}]")
         lines += [f"{json.dumps(k)} = {value(v)}" for k, v in table.items()]
     return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class Run:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def cli(*args, cwd=None) -> Run:
+    """``vtsgen ARGS`` in this process (runtime.cli.main), its output captured: what a subprocess would give,
+    without a second of interpreter start-up. An uncaught exception propagates and fails the test with its
+    traceback (a command must never end in one)."""
+    import contextlib
+    import io
+
+    from runtime.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.ExitStack() as stack:
+        if cwd is not None:
+            stack.enter_context(contextlib.chdir(cwd))
+        stack.enter_context(contextlib.redirect_stdout(out))
+        stack.enter_context(contextlib.redirect_stderr(err))
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse's usage errors
+            code = exc.code
+    return Run(code, out.getvalue(), err.getvalue())

@@ -2,8 +2,6 @@
 by default against a closed form, the interior window, the tension flag, and bad windows."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +10,7 @@ import pytest
 from beams import winkler_green
 from runtime import results, scenario
 from runtime.simulation import simulate
+from scenarios import cli
 
 ROOT = Path(__file__).parent.parent
 BEAM = {"model": "beam", "length": 120.0, "bending_stiffness": 1.33e7, "mass_per_length": 1500.0,
@@ -113,8 +112,8 @@ dt = 1e-4
 duration = 1.0
 """)
     out, nc = tmp_path / "summary.json", tmp_path / "run.nc"
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--summary", str(out),
-                          "--out", str(nc)], capture_output=True, text=True)
+    run = cli("simulate", str(path), "--summary", str(out),
+                          "--out", str(nc))
     assert run.returncode == 0, run.stderr
     summary = json.loads(out.read_text())
     with xr.open_dataset(nc, engine="h5netcdf") as ds:
@@ -174,8 +173,7 @@ def test_bad_window_exits_2_with_key_and_fix(tmp_path, window, words):
     path = tmp_path / "bad.toml"
     path.write_text(text)
     out = tmp_path / "out.nc"
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out)],
-                         capture_output=True, text=True)
+    run = cli("simulate", str(path), "--out", str(out))
     assert run.returncode == 2 and "Traceback" not in run.stderr
     assert "output.window" in run.stderr and words in run.stderr and "Fix:" in run.stderr
     assert not out.exists()

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).parent.parent
-SCENARIO = (ROOT / "examples" / "harmonic_beam.toml").read_text().replace("dt = 2e-4", "dt = 2e-4\nduration = 2.0")
+SCENARIO = (ROOT / "examples" / "harmonic_beam.toml").read_text().replace("dt = 2e-4", "dt = 2e-4\nduration = 0.2")
 
 
 @pytest.fixture
@@ -48,7 +48,7 @@ def through_a_pipe(*args) -> str:
 
 def test_simulate_shows_a_bar_on_a_terminal_and_nothing_otherwise(scenario, tmp_path):
     shown = on_a_terminal("simulate", scenario, "--out", tmp_path / "r.nc")
-    assert "simulate:" in shown and "10.0k/10.0k" in shown and "step/s" in shown
+    assert "simulate:" in shown and "1.00k/1.00k" in shown and "step/s" in shown
     assert through_a_pipe("simulate", scenario, "--out", tmp_path / "r.nc") == ""
     assert "step/s" not in on_a_terminal("simulate", scenario, "--out", tmp_path / "r.nc", "--quiet")
 

@@ -3,6 +3,8 @@
 import re
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).parent.parent
 
 
@@ -21,7 +23,7 @@ def test_two_setup_commands_and_ci_runs_the_test_command():
     assert commands[1] in (ROOT / ".ci" / "run").read_text().splitlines()
 
 
-def test_the_verify_table_in_the_readme_is_what_verify_says():
+def test_the_verify_table_in_the_readme_is_what_verify_says(verify_once):
     from modelgen import derivation, topology, verify
 
     text = (ROOT / "README.md").read_text()
@@ -47,9 +49,13 @@ def test_the_toml_examples_in_the_readme_are_valid(tmp_path):
         assert scenario.from_text(text, "README", tmp_path).steps > 0
 
 
-def test_every_example_scenario_loads():
+def test_every_example_scenario_loads(monkeypatch):
+    """Every example passes every check; the FE examples' modes are not solved for it (their time-step
+    check sees a 10 Hz track: the modes themselves are the FE tests' and the examples' business)."""
     from runtime import scenario
+    from runtime.tracks.fe import FETrack
 
+    monkeypatch.setattr(FETrack, "omega", property(lambda self: np.array([2 * np.pi * 10.0])))
     examples = sorted((ROOT / "examples").glob("*.toml"))
     assert len(examples) >= 5
     for path in examples:

@@ -13,6 +13,7 @@ import pytest
 
 from modelgen.errors import InputError
 from runtime import scenario, sweep, vehicles
+from scenarios import cli
 
 ROOT = Path(__file__).parent.parent
 EXAMPLE = (ROOT / "examples" / "harmonic_beam.toml").read_text()
@@ -23,9 +24,7 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path / "cache"))
 
 
-def vtsgen(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "runtime.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, env=os.environ | {"VTSGEN_CACHE": os.environ["VTSGEN_CACHE"]})
+vtsgen = cli  # the command in this process (tests/scenarios.py); a test that needs its own process says so
 
 
 def short(text=EXAMPLE, **replace):

@@ -83,8 +83,8 @@ STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3, "t
          "contact.hertz_constant": 1e-3, "contact.wheel_radius": 1e-3}  # relative; others 1e-4
 
 
-def check_against_differences(sc, result, names):
-    """Where an elasticity matters (|e| > 0.01) the relative error is under 1e-5; everywhere the error of
+def check_against_differences(sc, result, names, matters=0.01):
+    """Where an elasticity matters (|e| > ``matters``) the relative error is under 1e-5; everywhere the error of
     the elasticity is under 1e-6. The relative steps keep the differences' own error (h^4 truncation,
     rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track's stiffnesses and mass and the Hertz
     constant, on which some outputs depend so weakly that rounding would dominate a smaller step; a larger
@@ -95,7 +95,7 @@ def check_against_differences(sc, result, names):
         fd = central_difference(sc, name, p.value, STEPS.get(name, 1e-4) * abs(p.value))
         exact, elasticity = flat(result, "gradient", name), flat(result, "elasticity", name)
         assert np.allclose(elasticity, exact * p.value / J, rtol=1e-12, atol=0)
-        significant = np.abs(elasticity) > 0.01
+        significant = np.abs(elasticity) > matters
         assert significant.any(), f"no output depends on {name}"
         relative = np.abs(exact - fd)[significant] / np.abs(fd)[significant]
         assert relative.max() < 1e-5, (name, relative)
@@ -324,8 +324,9 @@ def test_hertz_constant_and_wheel_radius():
     check_against_differences(sc, runtime.sensitivity(sc, wrt=["contact.hertz_constant"], of=OUTPUTS),
                               ["contact.hertz_constant"])
     by_radius = scenario.load(base(contact=HERTZ | {"wheel_radius": 0.45}, irregularity=DIP))
+    # G varies as R^-0.149: the outputs' elasticities to R are 0.149 times those to G, a few 1e-3 here
     check_against_differences(by_radius, runtime.sensitivity(by_radius, wrt=["contact.wheel_radius"], of=OUTPUTS),
-                              ["contact.wheel_radius"])
+                              ["contact.wheel_radius"], matters=1e-3)
 
 
 def test_hertz_rest_start_warns_when_a_contact_opens():

@@ -16,6 +16,7 @@ from modelgen.errors import InputError
 from runtime import scenario
 from runtime.coupling import DenseStepper
 from runtime.simulation import simulate
+from scenarios import cli
 
 ROOT = Path(__file__).parent.parent
 TRACK = {"model": "beam", "length": 60.0, "bending_stiffness": 1.33e7, "mass_per_length": 1500.0,
@@ -60,14 +61,19 @@ def test_two_axle_wagon_against_an_independent_solution(formulation):
     def modes(x):
         inside = (x >= 0) & (x <= L)
         a = np.sqrt(2 / (m * L)) * inside
-        return a * np.sin(np.outer(kn, x)), a * kn[:, None] * np.cos(np.outer(kn, x)), \
-            -a * kn[:, None] ** 2 * np.sin(np.outer(kn, x))
+        sine, cosine = np.sin(np.outer(kn, x)), np.cos(np.outer(kn, x))
+        return a * sine, a * kn[:, None] * cosine, -a * kn[:, None] ** 2 * sine
 
-    def residual(x, xi_):
-        inf = lambda s: beta / (2 * k) * np.exp(-beta * np.abs(s)) * (np.cos(beta * s) + np.sin(beta * np.abs(s)))  # noqa: E731
+    images = 2 * L * np.array([-1.0, 0.0, 1.0])[:, None, None]
+
+    def residual(x, xi_, Phi_x, Phi_xi):
+        """R(x, xi) = G - sum_n Phi_n(x) Phi_n(xi) / omega_n^2, G by images; Phi_x, Phi_xi the modes there."""
         x, xi_ = x[:, None], xi_[None, :]
-        G = sum(inf(x - xi_ - 2 * j * L) - inf(x + xi_ - 2 * j * L) for j in (-1, 0, 1))
-        R = G - modes(x[:, 0])[0].T @ (modes(xi_[0])[0] / omega[:, None] ** 2)
+        s = np.concatenate([x - xi_ - images, -(x + xi_ - images)])  # the second set enters with a minus sign
+        a = np.abs(s)
+        inf = beta / (2 * k) * np.exp(-beta * a) * (np.cos(beta * s) + np.sin(beta * a))
+        G = inf[:3].sum(axis=0) - inf[3:].sum(axis=0)
+        R = G - Phi_x.T @ (Phi_xi / omega[:, None] ** 2)
         return R * ((x >= 0) & (x <= L) & (xi_ >= 0) & (xi_ <= L))
 
     def solve(t, y):
@@ -83,7 +89,7 @@ def test_two_axle_wagon_against_an_independent_solution(formulation):
         known_acc = e * (2 * V * (dPhi.T @ vA) + V**2 * (ddPhi.T @ A)) + V**2 * ddr
         modal_free = -2 * xi * omega * vA - omega**2 * A  # A'' = modal_free + Phi P
         # P = Ps + k1 (zc + l pc - z0 - d) + c1 (vzc + l vpc - vz) - mw (Phi^T A'' + known_acc), d = R P
-        R = residual(x, x)
+        R = residual(x, x, Phi, Phi)
         P1 = Ps + k1 * (zc + l * pc - z0) + c1 * (vzc + l * vpc - vz) - mw * (Phi.T @ modal_free + known_acc)
         P = np.linalg.solve(np.eye(2) + k1[:, None] * R + mw[:, None] * (Phi.T @ Phi), P1)
         d = R @ P
@@ -99,8 +105,10 @@ def test_two_axle_wagon_against_an_independent_solution(formulation):
     ref = solve_ivp(rhs, (0, duration), np.zeros(2 * N + 4), method="DOP853", t_eval=times, rtol=1e-10, atol=1e-13,
                     max_step=2e-4)
     # at rest, but for the massless residual deflection d = R P, which the equations fix at t = 0
-    ref_rail = np.array([modes(np.array([probe]))[0][:, 0] @ y[2:N + 2] + residual(np.array([probe]), x0 + V * t)[0]
-                         @ solve(t, y)[1] for t, y in zip(ref.t, ref.y.T)])
+    at_probe = modes(np.array([probe]))[0]
+    ref_rail = np.array([at_probe[:, 0] @ y[2:N + 2] + residual(np.array([probe]), x0 + V * t, at_probe,
+                                                               modes(x0 + V * t)[0])[0] @ solve(t, y)[1]
+                         for t, y in zip(ref.t, ref.y.T)])
     ref_acc = np.array([solve(t, y)[0][0] for t, y in zip(ref.t, ref.y.T)])
 
     data = {"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 160.0, "start": start},
@@ -277,8 +285,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, change, words):
     path = tmp_path / "bad.toml"
     path.write_text(_toml(data))
     out = tmp_path / "out.nc"
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out)],
-                         capture_output=True, text=True)
+    run = cli("simulate", str(path), "--out", str(out))
     assert run.returncode == 2 and "Traceback" not in run.stderr
     assert words in run.stderr and str(path) in run.stderr
     assert not out.exists() and list(tmp_path.iterdir()) == [path]
@@ -288,8 +295,7 @@ def test_non_finite_state_stops_with_step_and_time(tmp_path):
     path = tmp_path / "blowup.toml"
     path.write_text(_toml(base(irregularity={"amplitude": 1e300})))
     out = tmp_path / "out.nc"
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out)],
-                         capture_output=True, text=True)
+    run = cli("simulate", str(path), "--out", str(out))
     assert run.returncode == 1 and "Traceback" not in run.stderr
     assert "step" in run.stderr and "t = " in run.stderr and "finite" in run.stderr
     assert list(tmp_path.iterdir()) == [path]
@@ -316,8 +322,8 @@ def test_irregularity_command_and_indices_in_the_summary(tmp_path):
     path = tmp_path / "psd.toml"
     path.write_text(_toml(data))
     csv_path = tmp_path / "sample.csv"
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "irregularity", str(path), "--csv", str(csv_path),
-                          "--plot", str(tmp_path / "sample.png")], capture_output=True, text=True)
+    run = cli("irregularity", str(path), "--csv", str(csv_path),
+                          "--plot", str(tmp_path / "sample.png"))
     assert run.returncode == 0, run.stderr
     header, *lines = csv_path.read_text().splitlines()
     assert header == "x,z,dz_dx,d2z_dx2"

@@ -1,12 +1,11 @@
 """Topology files: every bad field reported at once with its path and fix; exit code 2 on the command line."""
 
-import subprocess
-import sys
 
 import pytest
 
 from modelgen import topology
 from modelgen.errors import InputError
+from scenarios import cli
 
 GOOD = """
 [vehicle]
@@ -81,7 +80,7 @@ def test_all_problems_of_a_file_come_at_once():
 def test_command_line_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(GOOD.replace("stiffness = 2e6", "stifness = 2e6"))
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "derive", str(bad)], capture_output=True, text=True)
+    run = cli("derive", str(bad))
     assert run.returncode == 2
     assert "Traceback" not in run.stderr
     assert f"{bad}: bogies[0].primary.stifness: is not a known key" in run.stderr

@@ -8,8 +8,6 @@ able to fail by planting changes in the transcription.
 import dataclasses
 import functools
 import json
-import subprocess
-import sys
 
 import pytest
 import sympy as sp
@@ -19,6 +17,7 @@ from modelgen.dimensions import Checker, describe
 from modelgen.paper import (C_2, K_1, K_cphi, K_cz, Phi, eta_b, eta_w, i, j, l, l_p, m_w, n, p_sl, t, x_p, x_w,
                             z_s, z_t, z_w)
 from runtime import cli
+from scenarios import cli as run_cli
 
 
 @functools.cache
@@ -331,7 +330,7 @@ def test_asymmetric_bogies_are_out_of_scope():
 
 # --- the command ----------------------------------------------------------------------------------
 
-def test_json_and_report(tmp_path, capsys):
+def test_json_and_report(tmp_path, capsys, verify_once):
     report = tmp_path / "verify.md"
     assert cli.main(["verify", "china_star_power_car", "--json", "--report", str(report)]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -355,12 +354,12 @@ def test_table_names_equations_and_statuses():
 def test_bad_input_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(SYMMETRIC.replace("pitch_inertia = 2.0e6", "pitch_inertia = -1.0"))
-    run = subprocess.run([sys.executable, "-m", "runtime.cli", "verify", str(bad)], capture_output=True, text=True)
+    run = run_cli("verify", str(bad))
     assert run.returncode == 2 and "Traceback" not in run.stderr
     assert f"{bad}: carbody.pitch_inertia: must be positive" in run.stderr
 
 
-def test_report_under_a_file_exits_2_and_a_missing_folder_is_made(tmp_path, capsys):
+def test_report_under_a_file_exits_2_and_a_missing_folder_is_made(tmp_path, capsys, verify_once):
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert cli.main(["verify", "china_star_power_car", "--report", str(blocker / "r.md")]) == 2
