@@ -193,7 +193,7 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
         Xd=f(stepper.Xd), X2=f(np.diag(V * tr.wheel_damping + 2 * V * a1 * tr.wheel_mass) - V * stepper.H2),
         Mu=f(a0 * tr.M + a1 * tr.C), Mv=f(a2 * tr.M + a4 * tr.C), Ma=f(a3 * tr.M + a5 * tr.C), M=f(tr.M), C=f(tr.C),
         K=f(tr.K), Kc=f(tr.Kc), Cc=f(tr.Cc), m=f(tr.wheel_mass), c1=f(tr.wheel_damping), k1=f(tr.wheel_stiffness),
-        Ps=f(tr.static_load), x0=f(tr.x0), dofs=_offsets(tr.dofs), wheels=_offsets(tr.wheels))
+        Ps=f(tr.static_load), x0=f(tr.x0 - coupling.origin), dofs=_offsets(tr.dofs), wheels=_offsets(tr.wheels))
     difference = np.zeros((coupling.W, coupling.W))  # the beam residual's T(x_i - x_j): constant as the wheels move together
     if kernel.kind == SINE and coupling.correction:
         from runtime.tracks.beam import periodic_hermite
@@ -225,6 +225,14 @@ class CompiledStepper(StructuredStepper):
         if coupling.contact is not None:
             self.hertz = np.array([coupling.contact.constant, contact_tolerance(coupling), MAX_ITERATIONS])
             self.static_compression = np.ascontiguousarray(coupling.static_compression, dtype=float)
+
+    def at(self, origin: float) -> "CompiledStepper":
+        """The same stepper on the track moved to line position ``origin``: the kernel's wheel positions are
+        track coordinates, x0 - origin + V t."""
+        moved = super().at(origin)
+        moved.vehicle = Vehicle(**{**self.vehicle._values, "x0": np.ascontiguousarray(
+            self.coupling.train.x0 - origin, dtype=float)})
+        return moved
 
     def advance(self, i0: int, steps: int, u, v, a, every: int):
         """Steps i0+1 .. i0+steps; returns (u, v, a, records, failed) with the rows of the steps i % every == 0."""

@@ -47,6 +47,7 @@ wheel and the rail point under it, so both formulations are the same equations h
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,8 +77,9 @@ class Coupling:
     """The coupled system of one train on one modal track with one irregularity."""
 
     def __init__(self, train: Train, track, irregularity, formulation: str = "full", correction: bool = True,
-                 contact=None):
+                 contact=None, origin: float = 0.0):
         self.train, self.track, self.irregularity = train, track, irregularity
+        self.origin = float(origin)  # m: the line position of the track's x = 0 (runtime/tracks/following.py)
         self.convective = {"paper": 0.0, "full": 1.0}[formulation]
         self.correction = bool(correction)
         self.contact = contact  # None: displacement compatibility; else a runtime.contact.Hertz
@@ -98,10 +100,19 @@ class Coupling:
         """(q, A, d) of a state vector; with Hertz (q, A, [z; delta])."""
         return u[: self.nq], u[self.nq:self.nq + self.N], u[self.nq + self.N:]
 
+    def at(self, origin: float) -> "Coupling":
+        """The same system with the track's x = 0 at line position ``origin`` (a following track's segment)."""
+        moved = copy.copy(self)
+        moved.origin = float(origin)
+        return moved
+
     def kinematics(self, t: float) -> Kinematics:
-        x = self.train.positions(t)
+        """At the wheels at time t; ``x`` the track coordinates (line position less the origin), the
+        irregularity at the line positions."""
+        line = self.train.positions(t)
+        x = line - self.origin
         R = self.track.residual(x, x) if self.correction else np.zeros((self.W, self.W))
-        return Kinematics(x, *self.track.shapes(x), *self.irregularity.profile(x), R)
+        return Kinematics(x, *self.track.shapes(x), *self.irregularity.profile(line), R)
 
     def wheels(self, k: Kinematics, u, v, a):
         """Wheel displacement, velocity, acceleration and force P (compression positive) from the state."""
@@ -275,6 +286,12 @@ def contact_tolerance(coupling) -> float:
 
 class Stepper:
     """Steps one at a time through ``step``; ``advance`` runs a chunk of steps and keeps every N-th."""
+
+    def at(self, origin: float) -> "Stepper":
+        """The same stepper, its track's x = 0 at line position ``origin`` (the factors are shared)."""
+        moved = copy.copy(self)
+        moved.coupling = self.coupling.at(origin)
+        return moved
 
     def advance(self, i0: int, steps: int, u, v, a, every: int):
         """Steps i0+1 .. i0+steps. Returns (u, v, a, records, failed): the rows of u, the vehicle

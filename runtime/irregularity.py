@@ -19,7 +19,10 @@ Kinds of the scenario's ``[irregularity]`` table (keys in :data:`KEYS`):
 
   theta_k uniform on [0, 2 pi) from ``numpy.random.default_rng(seed)`` (same seed, same sample).
   The sample variance sum a_k^2 / 2 is the midpoint rule for the integral of S over the band;
-  the sample repeats with period 2 pi / dOmega (:func:`check_covers` asks it to exceed the run).
+  the sample repeats (but for a turn of its phase) every 2 pi / dOmega: without ``components`` as many are taken (at least
+  2000) as make it longer than the run (:meth:`SpectralIrregularity.covering`), with them
+  :func:`check_covers` asks it to exceed the run. The sum is evaluated once, by an FFT on a grid
+  over the period, and read between its nodes by quintic Hermite interpolation (SpectralIrregularity).
 - ``"file"``: a measured profile, a CSV whose header names the columns ``x`` and ``z`` (m; other
   columns are ignored, so a file written by :func:`write_csv` reads back), through the cubic
   smoothing spline g minimising sum_i (z_i - g(x_i))^2 + lam int g''^2 dx
@@ -38,9 +41,11 @@ integral of psd over f is the variance), interpolated linearly in log-log; S(Ome
 from __future__ import annotations
 
 import csv
+import dataclasses
 import difflib
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from functools import partial
 from pathlib import Path
 from typing import Callable, Protocol
@@ -209,20 +214,43 @@ class DipIrregularity:
         return half * (1 + np.cos(k * s)), -half * k * np.sin(k * s), -half * k**2 * np.cos(k * s)
 
 
-CHUNK = 1 << 21  # complex numbers held at once by SpectralIrregularity.profile
 ROUNDING = 1e-9  # relative: a measured profile may fall short of the run's positions by this much
+GRID_PER_WAVELENGTH = 32  # nodes of a random sample's grid per shortest wavelength
+MAX_GRID = 2**22  # nodes of that grid at most (4 x 64 MiB of complex tables): a longer period is bad input
+
+
+def _quintic(t, order: int):
+    """The six quintic Hermite functions on 0 <= t <= 1 (or their ``order``-th derivative in t) that take the
+    value, slope and curvature of both ends: coefficients of (z_0, h z'_0, h^2 z''_0, h^2 z''_1, h z'_1, z_1)."""
+    t2 = t * t
+    t3 = t2 * t
+    if order == 0:
+        t4, t5 = t3 * t, t3 * t2
+        return (1 - 10 * t3 + 15 * t4 - 6 * t5, t - 6 * t3 + 8 * t4 - 3 * t5, 0.5 * (t2 - 3 * t3 + 3 * t4 - t5),
+                0.5 * (t3 - 2 * t4 + t5), -4 * t3 + 7 * t4 - 3 * t5, 10 * t3 - 15 * t4 + 6 * t5)
+    if order == 1:
+        t4 = t3 * t
+        return (-30 * t2 + 60 * t3 - 30 * t4, 1 - 18 * t2 + 32 * t3 - 15 * t4, t - 4.5 * t2 + 6 * t3 - 2.5 * t4,
+                1.5 * t2 - 4 * t3 + 2.5 * t4, -12 * t2 + 28 * t3 - 15 * t4, 30 * t2 - 60 * t3 + 30 * t4)
+    if order == 2:
+        return (-60 * t + 180 * t2 - 120 * t3, -36 * t + 96 * t2 - 60 * t3, 1 - 9 * t + 18 * t2 - 10 * t3,
+                3 * t - 12 * t2 + 10 * t3, -24 * t + 84 * t2 - 60 * t3, 60 * t - 180 * t2 + 120 * t3)
+    return (-60 + 360 * t - 360 * t2, -36 + 192 * t - 180 * t2, -9 + 36 * t - 30 * t2, 3 - 24 * t + 30 * t2,
+            -24 + 168 * t - 180 * t2, 60 - 360 * t + 360 * t2)
 
 
 @dataclass(frozen=True, eq=False)
 class SpectralIrregularity:
     """Harmonic superposition of ``spectrum``; sets ``omega`` (rad/m), ``amplitude`` (m), ``phase`` (rad)
-    of the components and the sample's ``period`` (m).
+    of the components, the sample's ``period`` (m) and the size of its ``grid``.
 
-    :meth:`profile` sums z + i(...) = sum_k c_k e^{i Omega_k x} with c_k = a_k e^{i theta_k} (times 1,
-    i Omega_k, -Omega_k^2 for z, z', z''). As Omega_k = Omega_0 + k dOmega, with k = p B + q and
-    B = ceil(sqrt N) the sum is sum_p e^{i (Omega_0 + p B dOmega) x} sum_q c_{pB+q} e^{i q dOmega x}:
-    a matrix product, about N / (2 sqrt N) times fewer exponentials than the direct sum, same result
-    up to rounding."""
+    The sum is evaluated once, on a grid of M nodes x_j = j h over one period (h = period / M, at least
+    GRID_PER_WAVELENGTH nodes per shortest wavelength), by one FFT: with Omega_k = Omega_0 + k dOmega and
+    M h dOmega = 2 pi, sum_k c_k e^{i Omega_k x_j} = e^{i Omega_0 x_j} M ifft(c)_j, c_k = a_k e^{i theta_k} (times
+    1, i Omega_k, -Omega_k^2 for z, z', z''). Between the nodes the profile is the quintic Hermite interpolant of
+    z, z' and z'' there: exact at the nodes, close to the sum between them (tests/test_irregularity.py measures
+    it), and its derivatives are exactly those of the profile the wheels follow. A run of any length costs a
+    few arithmetic operations a wheel a step."""
 
     spectrum: Spectrum
     wavelength_min: float  # m
@@ -231,6 +259,7 @@ class SpectralIrregularity:
     seed: int
     kind: str = field(default="psd", init=False)
     warnings: tuple[str, ...] = ()
+    given: bool = True  # the scenario gave ``components``; else :meth:`covering` may add some
     span = EVERYWHERE
 
     def __post_init__(self):
@@ -240,14 +269,8 @@ class SpectralIrregularity:
         omega = lo + (np.arange(n) + 0.5) * step
         amplitude = np.sqrt(2.0 * self.spectrum(omega) * step)
         phase = np.random.default_rng(self.seed).uniform(0.0, TWO_PI, n)
-        b = math.isqrt(n - 1) + 1
-        p = -(-n // b)
-        c = amplitude * np.exp(1j * phase)
-        coef = np.zeros((p * b, 3), dtype=complex)
-        coef[:n] = np.stack([c, 1j * omega * c, -omega**2 * c], axis=1)
         for name, value in (("omega", omega), ("amplitude", amplitude), ("phase", phase), ("period", TWO_PI / step),
-                            ("_step", step), ("_blocks", (b, p)),
-                            ("_coef", coef.reshape(p, b, 3).transpose(1, 0, 2).reshape(b, 3 * p))):
+                            ("grid", grid_size(self.components, self.wavelength_min, self.wavelength_max))):
             object.__setattr__(self, name, value)
 
     @property
@@ -259,19 +282,61 @@ class SpectralIrregularity:
         return (f"psd {self.spectrum.name}, wavelengths {self.wavelength_min:g}-{self.wavelength_max:g} m, "
                 f"{self.components} components, seed {self.seed}")
 
-    def profile(self, x):
+    @cached_property
+    def _tables(self) -> tuple[float, np.ndarray]:
+        """(h, (4, M + 1) complex): the complex sum Z(x) = sum_k c_k e^{i Omega_k x} and its first three derivatives
+        at the nodes j h, 0 <= j <= M; z = Re Z. Z(x + P) = e^{i Omega_0 P} Z(x) over the period P."""
+        import scipy.fft
+
+        M = self.grid
+        h = self.period / M
+        c = self.amplitude * np.exp(1j * self.phase)
+        carrier = np.exp(1j * self.omega[0] * np.arange(M + 1) * h)
+        tables = np.empty((4, M + 1), dtype=complex)
+        for order, factor in enumerate((1.0, 1j * self.omega, -self.omega**2, -1j * self.omega**3)):
+            padded = np.zeros(M, dtype=complex)
+            padded[:c.size] = c * factor
+            periodic = scipy.fft.ifft(padded) * M
+            tables[order] = carrier * np.append(periodic, periodic[0])
+        return h, tables
+
+    def _interpolate(self, x, order: int) -> np.ndarray:
+        """The ``order``-th derivative of Re Z at x: the quintic Hermite interpolant on the node interval, turned
+        by e^{i Omega_0 n P} for x in the n-th period."""
+        h, tables = self._tables
         x = np.asarray(x, dtype=float)
-        flat = x.ravel()
-        out = np.empty((flat.size, 3))
-        b, p = self._blocks
-        inner_rate = self._step * np.arange(b)
-        outer_rate = self.omega[0] + self._step * b * np.arange(p)
-        rows = max(1, CHUNK // (b + 4 * p))
-        for i in range(0, flat.size, rows):
-            xs = flat[i:i + rows]
-            inner = (np.exp(1j * np.multiply.outer(xs, inner_rate)) @ self._coef).reshape(xs.size, p, 3)
-            out[i:i + rows] = np.einsum("np,npj->nj", np.exp(1j * np.multiply.outer(xs, outer_rate)), inner).real
-        return tuple(o.reshape(x.shape) for o in out.T)
+        n = np.floor(x / self.period)
+        s = (x - n * self.period) / h
+        j = np.minimum(s.astype(np.int64), self.grid - 1)
+        t = s - j
+        z, z1, z2 = tables[0], tables[1] * h, tables[2] * h * h
+        basis = _quintic(t, order)
+        value = (basis[0] * z[j] + basis[1] * z1[j] + basis[2] * z2[j] + basis[3] * z2[j + 1] + basis[4] * z1[j + 1]
+                 + basis[5] * z[j + 1])
+        return (np.exp(1j * self.omega[0] * self.period * n) * value).real / h**order
+
+    def profile(self, x):
+        return tuple(self._interpolate(x, order) for order in range(3))
+
+    def third_derivative(self, x) -> np.ndarray:
+        """d3z/dx3 of the profile the wheels follow (the interpolant's), for the tangent of a moving wheel."""
+        return self._interpolate(x, 3)
+
+    def covering(self, length: float) -> "SpectralIrregularity":
+        """This sample, or (when the scenario did not give ``components``) one with as many more components as make
+        its period longer than ``length`` (m): a sample that covers the run without repeating."""
+        if self.period > length or self.given:
+            return self
+        return dataclasses.replace(self, components=math.ceil(self.components * length / self.period * 1.001) + 1)
+
+
+def grid_size(components: int, wavelength_min: float, wavelength_max: float) -> int:
+    """Nodes of a random sample's grid over its period: at least GRID_PER_WAVELENGTH per shortest wavelength and
+    one per component, a size the FFT is fast for."""
+    import scipy.fft
+
+    step = (TWO_PI / wavelength_min - TWO_PI / wavelength_max) / components
+    return scipy.fft.next_fast_len(max(math.ceil(TWO_PI / step / wavelength_min * GRID_PER_WAVELENGTH), components + 1))
 
 
 @dataclass(frozen=True, eq=False)
@@ -357,7 +422,7 @@ def _psd(table, c, path):
     lmin = number(c, table, path, "wavelength_min", "m", positive=True, default=valid[0])
     lmax = number(c, table, path, "wavelength_max", "m", positive=True, default=valid[1])
     components = whole(c, table, path, "components", minimum=1, maximum=10**7, default=DEFAULT_COMPONENTS,
-                       fix="give the number of harmonics, e.g. components = 2000")
+                       fix="give the number of harmonics, e.g. components = 2000, or leave it out (enough for the run)")
     seed = whole(c, table, path, "seed", minimum=0, maximum=2**63 - 1,
                  fix="give a whole number >= 0, e.g. seed = 1 (same seed, same sample)")
     if lmin is not None and lmax is not None and lmin >= lmax:
@@ -380,7 +445,7 @@ def _psd(table, c, path):
     if outside:
         warnings = (f"{', '.join(outside)}: outside the wavelengths {low:g}-{high:g} m that {spectrum.name} is "
                     f"defined for ({spectrum.source}); the sample extrapolates the formula there",)
-    return SpectralIrregularity(spectrum, lmin, lmax, components, seed, warnings=warnings)
+    return SpectralIrregularity(spectrum, lmin, lmax, components, seed, warnings=warnings, given="components" in table)
 
 
 def _spectrum(c, value, where) -> Spectrum | None:
@@ -505,7 +570,11 @@ def check_covers(irregularity: Irregularity, x_min: float, x_max: float, c, path
     if x_max - x_min > period:
         needed = math.ceil(irregularity.components * (x_max - x_min) / period)
         c.add(join(path, "components"), f"the sample repeats every {period:.6g} m, within the run of "
-              f"{x_max - x_min:.6g} m", f"set components >= {needed}")
+              f"{x_max - x_min:.6g} m", f"set components >= {needed}, or leave components out (then enough are taken)")
+    if getattr(irregularity, "grid", 0) > MAX_GRID:
+        c.add(join(path, "components"), f"{irregularity.components} components make a sample of period {period:.4g} m, "
+              f"whose grid of {irregularity.grid:.3g} nodes ({GRID_PER_WAVELENGTH} per shortest wavelength) is more than "
+              f"{MAX_GRID:.3g}", "give fewer components, a longer wavelength_min, or a shorter run")
 
 
 # --- output -------------------------------------------------------------------------------------

@@ -77,17 +77,28 @@ def summary(ds: xr.Dataset) -> dict:
         return {n: (float(v) if np.isfinite(v) else None) for n, v in zip(names, values)}
 
     record = float(ds.attrs["sperling_window"])
-    ride, lengths = {}, []
+    window_label = str(ds.attrs["window"])
+    ride, counted, warnings, reasons = {}, {}, [], {}
     for k, vehicle in enumerate(vehicles):
         mask = ds.in_window_vehicle.values[:, k] == 1
         a = ds.carbody_acceleration.values[mask, k]
+        seconds = a.size * sample
+        ride[vehicle] = {"sperling_w": None, "wk_rms": None, "sperling_records": 0}
         if a.size < 2:
-            ride[vehicle] = {"sperling_w": None, "wk_rms": None}
+            reasons[vehicle] = (f"{vehicle} never has all its wheels inside the window {window_label}: give [output] "
+                                "window, a longer [solver] duration or (on a section) a longer section")
             continue
-        window = record if a.size * sample >= record else None  # a shorter run is one record
-        lengths.append(record if window is not None else a.size * sample)
-        ride[vehicle] = {"sperling_w": indices.sperling(a, 1.0 / sample, window=window).value,
-                         "wk_rms": indices.wk_rms(a, 1.0 / sample)}
+        ride[vehicle]["wk_rms"] = indices.wk_rms(a, 1.0 / sample)  # over the whole window
+        records = int(seconds // record + 1e-9)
+        if records == 0:
+            reasons[f"{vehicle} sperling_w"] = (
+                f"{vehicle} is in the window for {seconds:.4g} s, shorter than one Sperling record of {record:g} s: "
+                "not counted (give a longer [solver] duration; on a following track the window is the whole run)")
+            warnings.append(f"Sperling W of {vehicle} not counted: its {seconds:.4g} s in the window are shorter than "
+                            f"one {record:g} s record")
+            continue
+        ride[vehicle].update(sperling_w=indices.sperling(a, 1.0 / sample, window=record).value, sperling_records=records)
+        counted[vehicle] = records
     out = {
         "window": {"start": float(ds.attrs["window_start"]), "end": float(ds.attrs["window_end"]),
                    "label": str(ds.attrs["window"])},
@@ -100,8 +111,10 @@ def summary(ds: xr.Dataset) -> dict:
         "contact": "hertz" if hertz else "compatibility",
         "contact_loss": {w: float(n * sample) for w, n in zip(wheels, tension)},
         "contact_loss_onset": onset,
-        "sperling": {"record_s": min(lengths, default=record), "resolution_hz": 1.0 / min(lengths, default=record),
+        "sperling": {"record_s": record, "records": min(counted.values(), default=0), "resolution_hz": 1.0 / record,
                      "band_hz": [0.5, 40.0], "value": "the largest W over the records"},
+        "warnings": warnings,
+        "not_counted": reasons,
     }
     if subgrade:
         out["peak_subgrade_deflection"] = listed(ds.point.values, peak["subgrade_d"])
@@ -120,7 +133,8 @@ def _assessment(out: dict, vehicles: list[str], points: list[float]) -> list[dic
     invalid = lost | {v for v in vehicles if any(w.split(":", 1)[0] == v.split(":", 1)[0] for w in lost)}
     items = []
     for vehicle in vehicles:
-        items.append((vehicle, vehicle, {**out["ride"][vehicle],
+        ride = out["ride"][vehicle]
+        items.append((vehicle, vehicle, {"sperling_w": ride["sperling_w"], "wk_rms": ride["wk_rms"],
                                          "carbody_acceleration_peak": out["peak_carbody_acceleration"][vehicle]}))
         items += [(f"{vehicle} at {p:g} m", vehicle,
                    {"carbody_acceleration_peak": out["peak_carbody_point_acceleration"][f"{vehicle} at {p:g} m"]})
@@ -137,8 +151,18 @@ def _assessment(out: dict, vehicles: list[str], points: list[float]) -> list[dic
                 row["pass"], status = None, "invalid"
             rows.append({"item": item, **row, "status": status})
         rows += [{"item": item, "index": k, "value": None, "unit": indices.INDICES[k][0], "limit": None, "level": None,
-                  "source": None, "pass": None, "status": "not counted"} for k, v in values.items() if v is None]
+                  "source": None, "pass": None, "status": "invalid" if owner in invalid else "not counted",
+                  "reason": _reason(out, item, k)} for k, v in values.items() if v is None]
     return rows
+
+
+def _reason(out: dict, item: str, index: str) -> str:
+    """Why an item's index was not counted, and the fix."""
+    given = out["not_counted"]
+    owner = item.split(" at ", 1)[0]
+    return given.get(f"{item} {index}") or given.get(item) or given.get(owner) or (
+        f"{item} has no sample inside the window {out['window']['label']}: give [output] window, a longer [solver] "
+        "duration or (on a section) a longer section")
 
 
 def format_summary(data: dict) -> str:
@@ -161,7 +185,9 @@ def format_summary(data: dict) -> str:
                 "while all its wheels are, a probe while any wheel is (docs/artefacts.md).")
     sp = data["sperling"]
     text.append(f"Sperling W over {sp['record_s']:g} s records ({sp['resolution_hz']:.3g} Hz resolution, "
-                f"{sp['band_hz'][0]:g}-{sp['band_hz'][1]:g} Hz), {sp['value']}.")
+                f"{sp['band_hz'][0]:g}-{sp['band_hz'][1]:g} Hz), {sp['value']}; at least {sp['records']} whole "
+                "records of each vehicle counted.")
+    text += [f"WARNING: {w}" for w in data["warnings"]]
     if all(v is None for v in data["peak_wheel_unloading_rate"].values()):
         text.append("NOTE: nothing counted: no wheel is inside the window during the run; give [output] window, a "
                     "longer [solver] duration or a longer section")

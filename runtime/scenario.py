@@ -67,6 +67,8 @@ class Scenario:
     carbody_points: tuple[float, ...]  # offsets from the car-body centre for the acceleration at a point (Eq. 19)
     subgrade_points: tuple[tuple[float, float], ...]  # (x, depth below the top of the continuum), FE track only
     sperling_window: float  # s, record length of the Sperling index
+    following: object = None  # runtime.tracks.following.FollowingTrack of a track without ends; ``track`` is then
+    # the model of its first segment
 
     @property
     def steps(self) -> int:
@@ -132,7 +134,7 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
     speed_kmh = number(c, train, "train", "speed_kmh", "km/h", positive=True) if isinstance(train, dict) else None
     start = number(c, train, "train", "start", "m", default=0.0) if isinstance(train, dict) else None
     parameters = _parameters(c, data.get("parameters", {}), modules, names)
-    track, correction = _track(c, data.get("track", {}))
+    track, correction, extent = _track(c, data.get("track", {}))
     irregularity = _irregularity(c, data.get("irregularity", {"kind": "none"}), base_dir)
     contact = _contact(c, data.get("contact", {}))
     solver = _solver(c, data.get("solver", {}))
@@ -140,19 +142,29 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
         c.add("solver.formulation", '"paper" applies to the compatibility contact only: with Hertz contact the wheels '
               "are degrees of freedom and the moving contact point is exact", 'leave formulation out with [contact] '
               'model = "hertz", or use model = "compatibility" to reproduce the paper')
-    probes, every, points, sperling_window, subgrade, window = _output(c, data.get("output", {}), track)
+    probes, every, points, sperling_window, subgrade, window = _output(c, data.get("output", {}), track, extent is not None)
     c.raise_if_any()
 
     speed = speed_kmh / 3.6
     dt, duration, formulation, initial, beta, gamma = solver
     assembled = assemble(names, modules, parameters, speed, start)
-    _time_step(c, dt, speed, track, irregularity, modules, parameters, contact, assembled)
     x0 = assembled.x0
-    if duration is None:  # until the last wheel has left the section
+    following = None
+    if extent is not None:  # a track without ends: the segment that follows this train
+        following = _following(c, track, extent, x0, speed, dt)
+        c.raise_if_any()
+        track = following.track(0)
+    _time_step(c, dt, speed, track, irregularity, modules, parameters, contact, assembled)
+    if duration is None and following is not None:
+        c.add("solver.duration", "is needed on a following track: the line has no end",
+              "give the duration of the run in s, e.g. duration = 10.0")
+    elif duration is None:  # until the last wheel has left the section
         duration = (track.length - float(x0.min())) / speed
         if duration <= 0:
             c.add("train.start", "the train has left the track section at t = 0", "start the train before the section's end")
     c.raise_if_any()
+    if hasattr(irregularity, "covering"):  # a random sample long enough for the run
+        irregularity = irregularity.covering(float(x0.max() - x0.min()) + speed * duration)
     check_covers(irregularity, float(x0.min()), float(x0.max()) + speed * duration, c, "irregularity")
     steps = int(round(duration / dt)) if duration / dt < 2 * MAX_STEPS else 2 * MAX_STEPS
     size = 8 * (steps // every + 1) * (sum(len(m.DOFS) for m in modules) + len(track.omega) + len(probes)
@@ -169,7 +181,9 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
     elif every > steps:
         c.add("output.every", f"keeps every {every}-th step of a run of {steps} steps: only the initial state",
               f"give every <= {steps}, or a longer [solver] duration")
-    if window is None:
+    if window is None and following is not None:
+        window = window_module.default_following(x0, speed, duration, assembled)
+    elif window is None:
         window = window_module.default(track.length, x0, speed, duration)
     elif 1 <= steps and every <= steps:  # a window given that leaves nothing to count is bad input; the default is noted
         window_module.check(c, window, x0, speed, np.arange(steps // every + 1) * every * dt,
@@ -181,7 +195,7 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
                     dt=dt, duration=duration, formulation=formulation, initial=initial, correction=correction,
                     contact=contact,
                     window=window, beta=beta, gamma=gamma, probes=probes, every=every, carbody_points=points,
-                    sperling_window=sperling_window, subgrade_points=subgrade)
+                    sperling_window=sperling_window, subgrade_points=subgrade, following=following)
 
 
 def _time_step(c: Collector, dt: float, speed: float, track, irregularity, modules, parameters, contact,
@@ -216,6 +230,18 @@ def _time_step(c: Collector, dt: float, speed: float, track, irregularity, modul
         if dt > period / POINTS_PER_PERIOD:
             c.add("solver.dt", f"{dt} s is too coarse for {what}: {1 / period:.1f} Hz, period {period:.3g} s",
                   f"use dt <= {period / POINTS_PER_PERIOD:.3g} s {fix}, {other}")
+
+
+def check_segment(sc: Scenario, track, origin: float) -> None:
+    """A following track's segment model met during the run (one that holds a zone): its highest retained mode
+    must be resolved by the time step like the first segment's (InputError otherwise)."""
+    c = Collector(sc.source)
+    period = 2 * math.pi / float(np.max(track.omega))
+    if sc.dt > period / POINTS_PER_PERIOD:
+        c.add("solver.dt", f"{sc.dt} s is too coarse for the highest retained track mode of the segment from "
+              f"{origin:g} m: {1 / period:.1f} Hz, period {period:.3g} s",
+              f"use dt <= {period / POINTS_PER_PERIOD:.3g} s ({POINTS_PER_PERIOD} steps per period), or keep fewer modes")
+    c.raise_if_any()
 
 
 def _train(c: Collector, train, base_dir: Path):
@@ -290,11 +316,15 @@ def _parameters(c: Collector, table, modules, names) -> list[np.ndarray]:
 
 
 def _track(c: Collector, table):
-    """(the modal track, whether the static correction is on); ``static_correction`` is read here, the
-    model's own keys by its module."""
+    """(the modal track, whether the static correction is on, the extent): ``static_correction`` and the extent
+    keys are read here (runtime/tracks/following.py), the model's own keys by its module. On a following track
+    the model is a template whose length and modes are settled once the train is known (:func:`_following`),
+    and the extent is (margin, shift, the given length or None, the given modes or None)."""
+    from runtime.tracks import following
+
     if not isinstance(table, dict):
         c.add("track", "must be a table", 'write [track] with model = "beam" and its keys')
-        return None, True
+        return None, True, None
     table = dict(table)
     correction = table.pop("static_correction", True)
     if not isinstance(correction, bool):
@@ -302,17 +332,43 @@ def _track(c: Collector, table):
               "write static_correction = true (the wheels feel the track's whole static flexibility) or false "
               "(the retained modes only, as in the paper)")
         correction = True
+    extent, margin, shift, table = following.read(c, table)
+    moving = extent == "following"
     model = table.get("model")
     if model == "beam":
         from runtime.tracks import beam
 
-        return beam.from_table(table, c, "track"), correction
-    if model == "fe":
+        track = beam.from_table(table, c, "track", following=moving)
+    elif model == "fe":
         from runtime.tracks import fe
 
-        return fe.from_table(table, c, "track"), correction
-    c.add("track.model", f"must be \"beam\" or \"fe\", got {model!r}", 'write model = "beam" (analytic) or model = "fe"')
-    return None, correction
+        track = fe.from_table(table, c, "track", following=moving)
+    else:
+        c.add("track.model", f"must be \"beam\" or \"fe\", got {model!r}", 'write model = "beam" (analytic) or model = "fe"')
+        return None, correction, None
+    return track, correction, (margin, shift) if moving else None
+
+
+def _following(c: Collector, template, extent, x0, speed: float, dt: float):
+    """The FollowingTrack of a run (runtime/tracks/following.py): the segment's model at its length, with the
+    beam's modes the given number or one per metre of the segment."""
+    import dataclasses
+
+    from runtime.tracks import following
+    from runtime.tracks.beam import BeamTrack
+
+    margin, shift = extent
+    span, rear = float(x0.max() - x0.min()), float(x0.min())
+    if isinstance(template, BeamTrack):
+        def segment(length):
+            modes = template.modes or max(1, math.ceil(following.MODES_PER_METRE * length))
+            return dataclasses.replace(template, length=length, modes=modes)
+
+        return following.build(c, segment, (), margin, shift, template.length, span, rear, speed, dt, 1.0)
+    from runtime.tracks.fe import input as fe_input
+
+    return following.build(c, lambda length: fe_input.segment(c, template, length), template.zones, margin, shift,
+                           template.length, span, rear, speed, dt, template.sleeper_spacing)
 
 
 def _irregularity(c: Collector, table, base_dir: Path):
@@ -351,7 +407,8 @@ def _solver(c: Collector, table):
     return dt, duration, formulation, initial, beta, gamma
 
 
-def _output(c: Collector, table, track):
+def _output(c: Collector, table, track, line: bool = False):
+    """The [output] table; on a following track (``line``) positions are line coordinates, anywhere."""
     if not known_keys(c, table, "output", {"probes": False, "every": False, "carbody_points": False,
                                            "sperling_window": False, "subgrade_points": False, "window": False}):
         return (), 1, (), 5.0, (), None
@@ -361,7 +418,9 @@ def _output(c: Collector, table, track):
         probes = []
     if track is not None:
         for i, x in enumerate(probes):
-            if not 0.0 <= x <= track.length:
+            if line and not math.isfinite(x):
+                c.add(f"output.probes[{i}]", f"must be a finite position on the line, got {x}", "give it in m")
+            elif not line and not 0.0 <= x <= track.length:
                 c.add(f"output.probes[{i}]", f"{x} m is outside the track section 0..{track.length} m",
                       "put every probe on the section")
     every = whole(c, table, "output", "every", minimum=1, maximum=10**9, default=1,
@@ -385,9 +444,9 @@ def _output(c: Collector, table, track):
     elif track is not None:
         depth = sum(layer.thickness for layer in getattr(track, "layers", ()))
         for i, (x, d) in enumerate(subgrade):
-            if not (0.0 <= x <= track.length and 0.0 <= d <= depth):
+            if not ((line and math.isfinite(x)) or 0.0 <= x <= track.length) or not 0.0 <= d <= depth:
                 c.add(f"output.subgrade_points[{i}]", f"({x}, {d}) is outside the section (0..{track.length} m, "
                       f"depth 0..{depth:g} m)", fix)
-    window = window_module.from_table(c, table, track) if track is not None else None
+    window = window_module.from_table(c, table, None if line else track) if track is not None else None
     return (tuple(float(x) for x in probes), every, tuple(float(x) for x in points), sperling,
             tuple((float(x), float(d)) for x, d in subgrade), window)

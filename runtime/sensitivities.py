@@ -48,6 +48,7 @@ from threadpoolctl import threadpool_limits
 from modelgen import progress
 from modelgen.errors import Collector, InputError, Problem, SimulationError
 from runtime import scenario as scenario_module
+from runtime.tracks.following import carry
 
 OUTPUTS = {
     "carbody_acceleration_rms": "vehicle",
@@ -121,18 +122,13 @@ class Sweeps:
     """The primal, tangent and adjoint runs of one scenario for the exact parameters ``params``."""
 
     def __init__(self, sc, params: list[Parameter], outputs: list[str], show: bool = False):
-        from runtime import compiled
-        from runtime.coupling import StructuredStepper
-        from runtime.simulation import build
+        from runtime.simulation import segments
 
         self.sc, self.params, self.show = sc, params, show
-        self.coupling, self.newmark = build(sc)
-        c = self.coupling
-        self.stepper = StructuredStepper(c, self.newmark)
-        self.vehicle, self.track, self.step = compiled.run_constants(c, self.newmark, self.stepper)
-        self.directions = directions(sc, c, params)
+        self.segments, self._made = segments(sc), {}
+        self._use(self.segments[0])
         _refuse_undifferentiated(sc, self.directions)
-        self.probes = _probes(sc, c, self.directions, self.track)
+        c = self.coupling
         self.carbody = np.asarray(c.train.carbody_dof, dtype=np.int64)
         self.entries = _entries(sc, outputs)
         self.window = _window(sc, sc.steps // sc.every + 1)
@@ -146,6 +142,30 @@ class Sweeps:
         self.opened = 0  # wheel-steps with an open contact (Hertz)
 
     # -- the pieces ---------------------------------------------------------------------------------
+
+    def _use(self, segment):
+        """Make ``segment`` (runtime/tracks/following.py; the section is one) the current one: the run constants
+        of its track model (made once a model), its vehicle constants and probes at its origin."""
+        from runtime import compiled
+        from runtime.coupling import StructuredStepper
+        from runtime.simulation import build
+
+        key = id(segment.track)
+        if key not in self._made:
+            coupling, newmark = build(self.sc, segment.track)
+            stepper = StructuredStepper(coupling, newmark)
+            self._made[key] = (coupling, newmark, *compiled.run_constants(coupling, newmark, stepper),
+                               directions(self.sc, coupling, self.params))
+        coupling, self.newmark, vehicle, self.track, self.step, self.directions = self._made[key]
+        self.coupling = coupling.at(segment.origin)
+        self.vehicle = compiled.Vehicle(**{**vehicle._values, "x0": np.ascontiguousarray(
+            coupling.train.x0 - segment.origin, dtype=float)})
+        self.probes = _probes(self.sc, self.coupling, self.directions, self.track)
+        self.segment = segment
+
+    def _crossing(self, old, new) -> np.ndarray:
+        """T of the crossing from segment ``old`` to ``new`` (a following track's)."""
+        return self.sc.following.crossing(old, new)
 
     def _work(self):
         from runtime.compiled import work
@@ -189,6 +209,7 @@ class Sweeps:
         Static start: K(0) u = F(0), so K(0) du = -dR/dp (u, 0, 0), the pseudo-load at the start as a dense
         vector [L_q; L_A + Phi L_w; L_d + R L_w]. At rest: [M_qA, K_d] [a_qA; d] = F(0), likewise. With Hertz
         contact, :meth:`_hertz_initial`."""
+        self._use(self.segments[0])
         c, sc = self.coupling, self.sc
         P = len(self.params)
         zero = np.zeros((P, c.size))
@@ -251,7 +272,7 @@ class Sweeps:
             du[:, n:] = dd
             return (u, v, a), (du, dv, da)
         V, dV = c.train.speed, self.directions.dV
-        x = c.train.x0
+        x = c.train.x0 - c.origin
         wk = self._work()
         compiled._shapes(x, self.track, True, True, wk)
         A = u[nq:nq + N]
@@ -273,12 +294,17 @@ class Sweeps:
         return (u, v, a), (du, dv, da)
 
     def _chunks(self, what: str, reverse: bool = False):
-        """(i0, n): steps i0+1 .. i0+n, CHUNK at a time, with a progress bar."""
-        steps = self.sc.steps
-        bounds = [(i0, min(CHUNK, steps - i0)) for i0 in range(0, steps, CHUNK)]
-        with progress.enabled(self.show), progress.bar(steps, "step", what) as bar:
-            for i0, n in bounds[::-1] if reverse else bounds:
-                yield i0, n
+        """(crossing, i0, n): steps i0+1 .. i0+n, at most CHUNK at a time within a segment, the segment made the
+        current one, with a progress bar. ``crossing`` is the T of the crossing into the segment before step
+        i0 + 1 when the chunk is a following track's segment's first, else None."""
+        bounds = [(previous, segment, i0, min(CHUNK, segment.last - i0))
+                  for previous, segment in zip([None, *self.segments[:-1]], self.segments)
+                  for i0 in range(segment.first, segment.last, CHUNK)]
+        with progress.enabled(self.show), progress.bar(self.sc.steps, "step", what) as bar:
+            for previous, segment, i0, n in bounds[::-1] if reverse else bounds:
+                self._use(segment)
+                first = previous is not None and i0 == segment.first
+                yield (self._crossing(previous, segment) if first else None), i0, n
                 bar.update(n)
 
     def _primal(self, steps, state, rows, signals, states):
@@ -325,7 +351,9 @@ class Sweeps:
         square, cross = self.window[0] * y0**2, (self.window[0] * y0)[:, None] * dY0.T
         wk = self._work()
         with threadpool_limits(limits=1):
-            for i0, n in self._chunks("tangent"):
+            for crossing, i0, n in self._chunks("tangent"):
+                if crossing is not None:  # into the next segment of a following track: the state and its tangents
+                    u, v, a, du, dv, da = (np.ascontiguousarray(x) for x in carry(crossing, c.nq, u, v, a, du, dv, da))
                 steps = i0 + 1 + np.arange(n)
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 window = np.ascontiguousarray(self.window[steps[rows] // sc.every])
@@ -360,7 +388,10 @@ class Sweeps:
         wk = self._work()
         with threadpool_limits(limits=1):
             state = checkpoints[0].copy()
-            for i0, n in self._chunks("primal"):
+            for crossing, i0, n in self._chunks("primal"):
+                if crossing is not None:  # the checkpoint of a segment's first chunk holds the state carried into it
+                    state = np.ascontiguousarray(carry(crossing, c.nq, state)[0])
+                    checkpoints[i0] = state.copy()
                 steps = i0 + 1 + np.arange(n)
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 signals = np.zeros((rows.size, len(y0)))
@@ -374,7 +405,7 @@ class Sweeps:
             seeds = np.ascontiguousarray((self.window * ys * scale)[:, self.entries])  # (records, K)
             K = len(self.entries)
             lam, grad = np.zeros((K, 3, c.size)), np.zeros((K, len(self.params)))
-            for i0, n in self._chunks("adjoint", reverse=True):
+            for crossing, i0, n in self._chunks("adjoint", reverse=True):
                 steps = i0 + np.arange(n + 1)  # states i0 .. i0 + n
                 states = np.zeros((n + 1, 3, c.size))
                 states[0] = checkpoints[i0]
@@ -390,6 +421,8 @@ class Sweeps:
                     tangent.adjoint(steps * sc.dt, r, dr, ddr, r3, states, c.nq, self.vehicle, self.track, self.step,
                                     wk, self.directions, self.probes, self.carbody, recorded, self.entries, seeds, lam,
                                     grad)
+                if crossing is not None:  # back across the crossing: the adjoint of A_new = T A_old is T^T
+                    lam = np.ascontiguousarray(carry(crossing.T, c.nq, lam)[0])
         self._warn_opened()
         grad += seeds[0][:, None] * dY0[:, self.entries].T
         grad += np.einsum("kis,jis->kj", lam, np.stack(tangents, axis=1))
@@ -550,7 +583,7 @@ def _probes(sc, coupling, dirs, track):
     from runtime import compiled
     from runtime.tangent import Probes
 
-    x = np.asarray(sc.probes, dtype=float)
+    x = np.asarray(sc.probes, dtype=float) - coupling.origin  # track coordinates
     n = x.size
     wk = compiled.work(coupling.N, max(n, 1))
     if n:
@@ -637,12 +670,16 @@ def _parameter(c: Collector, sc, name: str) -> Parameter | None:
             return Parameter(name, float(value), "contact")
         return None
     if head == "track":
-        ad, fd = ({k: float(track[k]) for k in BEAM_KEYS}, {}) if track["model"] == "beam" else _fe_parameters(track)
+        keys = [k for k in BEAM_KEYS if not (sc.following is not None and k == "length")]
+        ad, fd = ({k: float(track[k]) for k in keys}, {}) if track["model"] == "beam" else _fe_parameters(track)
         if rest in ad or rest in fd:
             return Parameter(name, ad[rest], "track") if rest in ad else Parameter(name, fd[rest], "fd")
         valid = ", ".join("track." + k for k in [*ad, *fd])
         if rest == "modes":
             c.add("--wrt", "'track.modes' is a whole number of modes, not differentiable", f"use one of {valid}")
+        elif rest == "length" and sc.following is not None:
+            c.add("--wrt", "'track.length' of a following track is the length of the segment that moves with the train, "
+                  "a numerical choice, not a property of the track", f"use one of {valid}")
         elif track["model"] == "beam":
             c.add("--wrt", f"'{name}' is not a numeric key of the beam [track] table", f"use one of {valid}")
         else:
@@ -694,13 +731,7 @@ def _third_derivative(irregularity, x) -> np.ndarray:
     if isinstance(irregularity, irr.MeasuredIrregularity):
         return irregularity.spline(np.asarray(x), 3)
     if isinstance(irregularity, irr.SpectralIrregularity):
-        # z = sum_k a_k cos(Omega_k x + theta_k) has z''' = sum_k a_k Omega_k^3 sin(.): minus the z' of the
-        # sample of S(Omega) Omega^4 (amplitudes a_k Omega_k^2) with the same seed, hence the same phases
-        s = irregularity.spectrum
-        steep = irr.Spectrum(f"{s.name} * Omega^4", lambda w: s(w) * w**4, s.valid, s.source, s.breaks)
-        same = irr.SpectralIrregularity(steep, irregularity.wavelength_min, irregularity.wavelength_max,
-                                        irregularity.components, irregularity.seed)
-        return -same.profile(x)[1]
+        return irregularity.third_derivative(x)  # of the interpolant the wheels follow
     raise InputError("vtsgen sensitivity", [Problem(
         "--wrt", f"the {irregularity.kind!r} irregularity gives no third derivative, which a moving wheel needs",
         "leave out the speed and the offsets, or use another irregularity kind")])

@@ -40,9 +40,11 @@ from runtime.coupling import Coupling, StructuredStepper
 from runtime.newmark import Newmark
 
 
-def build(sc: scenario_module.Scenario) -> tuple[Coupling, Newmark]:
-    return (Coupling(sc.train, sc.track, sc.irregularity, sc.formulation, sc.correction, sc.contact),
-            Newmark(sc.dt, sc.beta, sc.gamma))
+def build(sc: scenario_module.Scenario, track=None, origin: float = 0.0) -> tuple[Coupling, Newmark]:
+    """The coupled system of a scenario (on ``track`` at line position ``origin``: a following track's segment;
+    by default the scenario's track) and its Newmark scheme."""
+    return (Coupling(sc.train, sc.track if track is None else track, sc.irregularity, sc.formulation, sc.correction,
+                     sc.contact, origin), Newmark(sc.dt, sc.beta, sc.gamma))
 
 
 CHUNK = 2000  # steps per call of a stepper's advance
@@ -57,6 +59,30 @@ def default_stepper(coupling, newmark):
     return StructuredStepper(coupling, newmark)
 
 
+def segments(sc) -> list:
+    """The run's segments (runtime/tracks/following.py): one for a section, at origin 0."""
+    from runtime.tracks.following import Segment
+
+    if sc.following is None:
+        return [Segment(0, 0.0, sc.track, 0, sc.steps)]
+    return sc.following.segments(sc.speed, sc.dt, sc.steps)
+
+
+class Steppers:
+    """One stepper per distinct segment model of a run (its factors made once), moved to each segment's origin."""
+
+    def __init__(self, sc, make):
+        self.sc, self.make, self.made = sc, make, {}
+
+    def __call__(self, segment):
+        key = id(segment.track)
+        if key not in self.made:
+            if segment.track is not self.sc.track:  # a new model of the line (a zone): its modes must fit dt too
+                scenario_module.check_segment(self.sc, segment.track, segment.origin)
+            self.made[key] = self.make(*build(self.sc, segment.track, 0.0))
+        return self.made[key].at(segment.origin)
+
+
 BLOCK_BYTES = 64 * 2**20  # rows kept in memory before a block goes to disk, when streaming
 
 
@@ -67,16 +93,20 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
     StructuredStepper or DenseStepper (the naive baseline). With ``out`` (a path) the records
     stream to disk in blocks of about BLOCK_BYTES, so memory stays bounded however long the run;
     the file is written atomically and returned opened lazily. Without it the Dataset is in memory.
+    On a following track the state crosses from segment to segment (runtime/tracks/following.py); the
+    modal energy before and after each crossing is kept (``shift_*``).
     """
+    from runtime.tracks.following import carry, modal_energy
+
     sc = scenario_module.load(scenario)
-    coupling, newmark = build(sc)
-    nq = coupling.nq
-    step = stepper(coupling, newmark)
-    shapes = {"rail": sc.track.shapes(np.array(sc.probes))[0] if sc.probes else np.zeros((coupling.N, 0))}
-    if sc.subgrade_points:
-        shapes["subgrade"] = sc.track.continuum_shapes(*np.array(sc.subgrade_points).T)
+    plan = segments(sc)
+    steppers = Steppers(sc, stepper)
+    step = steppers(plan[0])
+    coupling = step.coupling
+    nq, N = coupling.nq, coupling.N
+    shifts = []
     with contextlib.ExitStack() as stack:  # with ``out``: a temporary file, renamed onto out at the end
-        sink = _Sink(sc, coupling.train, shapes, stack.enter_context(atomic_path(out)) if out is not None else None)
+        sink = _Sink(sc, coupling.train, stack.enter_context(atomic_path(out)) if out is not None else None)
         u, v, a = coupling.initial_state(sc.initial)
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(u))):
             raise SimulationError(f"{sc.source}: the initial state is not finite (step 0, t = 0 s); check "
@@ -85,31 +115,83 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
         first = {"u": u[None], "acc": a[None, :nq], "P": P[None], "z": z[None]}
         if sc.contact is not None:
             first["delta"] = u[None, coupling.dynamic:]
-        sink.add(first)
+        sink.add(_with_probes(sc, plan[0], first, np.zeros(1)))
         with threadpool_limits(limits=1), progress_module.enabled(progress), \
                 progress_module.bar(sc.steps, "step", "simulate") as bar:
-            for i0 in range(0, sc.steps, CHUNK):
-                n = min(CHUNK, sc.steps - i0)
-                try:
-                    u, v, a, rows, failed = step.advance(i0, n, u, v, a, sc.every)
-                except SimulationError as exc:  # a contact solve that did not converge: name the scenario
-                    raise SimulationError(f"{sc.source}: {exc}") from None
-                if failed >= 0:
-                    i = i0 + failed + 1
-                    raise SimulationError(f"{sc.source}: the state became non-finite at step {i} "
-                                          f"(t = {i * sc.dt:.6g} s); check the parameters, or reduce dt")
-                sink.add(rows)
-                bar.update(n)
-        result = sink.finish()
+            for previous, segment in zip([None, *plan[:-1]], plan):
+                if previous is not None:  # the state crosses to the next segment
+                    before = modal_energy(u[nq:nq + N], v[nq:nq + N], previous.track.omega)
+                    u, v, a = carry(sc.following.crossing(previous, segment), nq, u, v, a)
+                    shifts.append((segment.first * sc.dt, segment.origin, before,
+                                   modal_energy(u[nq:nq + N], v[nq:nq + N], segment.track.omega)))
+                    step = steppers(segment)
+                for i0 in range(segment.first, segment.last, CHUNK):
+                    n = min(CHUNK, segment.last - i0)
+                    try:
+                        u, v, a, rows, failed = step.advance(i0, n, u, v, a, sc.every)
+                    except SimulationError as exc:  # a contact solve that did not converge: name the scenario
+                        raise SimulationError(f"{sc.source}: {exc}") from None
+                    if failed >= 0:
+                        i = i0 + failed + 1
+                        raise SimulationError(f"{sc.source}: the state became non-finite at step {i} "
+                                              f"(t = {i * sc.dt:.6g} s); check the parameters, or reduce dt")
+                    recorded = np.arange(i0 + 1, i0 + n + 1)
+                    recorded = recorded[recorded % sc.every == 0]
+                    sink.add(_with_probes(sc, segment, rows, recorded * sc.dt))
+                    bar.update(n)
+        result = sink.finish(_shift_variables(shifts) if sc.following is not None else None)
     return result if out is None else xr.open_dataset(atomic.location(out), engine="h5netcdf")
+
+
+def _with_probes(sc, segment, rows: dict, time: np.ndarray) -> dict:
+    """The recorded rows with the signals at the probes (the rail deflection, Eq. 21 plus the static correction
+    sum_w R(x_p, x_w) P_w) and at the subgrade points, on this segment's track at its origin (zero at a point
+    outside the segment), and the segment's start on the line."""
+    track, origin = segment.track, segment.origin
+    N = len(track.omega)
+    modal = rows["u"][:, len(sc.train.dofs):len(sc.train.dofs) + N]
+    x = sc.train.x0[None, :] + sc.speed * time[:, None] - origin  # track coordinates of the wheels
+    P = rows["P"]
+    out = dict(rows)
+    probes = np.array(sc.probes, dtype=float) - origin
+    rail = np.zeros((len(time), probes.size))
+    if probes.size:
+        rail = modal @ track.shapes(probes)[0]
+        if sc.correction:
+            rail += np.einsum("ptw,tw->tp", track.residual(probes, x.ravel()).reshape(probes.size, *x.shape), P)
+    out["rail"] = rail
+    if sc.subgrade_points:
+        points = np.array(sc.subgrade_points, dtype=float) - [origin, 0.0]
+        inside = (points[:, 0] >= 0) & (points[:, 0] <= track.length)
+        deflection, stress = (np.zeros((len(time), len(points))) for _ in range(2))
+        if inside.any():
+            px, depth = points[inside].T
+            shape_d, shape_s = track.continuum_shapes(px, depth)
+            deflection[:, inside], stress[:, inside] = modal @ shape_d, modal @ shape_s
+            if sc.correction:
+                for total, R in zip((deflection, stress), track.continuum_residual(px, depth, x.ravel())):
+                    total[:, inside] += np.einsum("ptw,tw->tp", R.reshape(len(px), *x.shape), P)
+        out["subgrade_d"], out["subgrade_s"] = deflection, stress
+    out["origin"] = np.full(len(time), origin)
+    return out
+
+
+def _shift_variables(shifts) -> dict:
+    """The crossings of a following track: time, the new segment's start, the modal energy before and after."""
+    time, origin, before, after = (np.array(column, dtype=float).reshape(-1) for column in zip(*shifts)) if shifts \
+        else (np.zeros(0),) * 4
+    return {"shift_time": (("shift",), time, {"units": "s"}),
+            "shift_segment_start": (("shift",), origin, {"units": "m", "long_name": "line position of the new segment's start"}),
+            "shift_energy_before": (("shift",), before, {"units": "J", "long_name": "modal energy of the track before the crossing"}),
+            "shift_energy_after": (("shift",), after, {"units": "J", "long_name": "modal energy of the track after it"})}
 
 
 class _Sink:
     """Collects the recorded rows: in memory (``file`` None), or appended in blocks to ``file``,
     a NetCDF file whose time dimension is unlimited."""
 
-    def __init__(self, sc, train, shapes, file):
-        self.sc, self.train, self.shapes, self.file = sc, train, shapes, file
+    def __init__(self, sc, train, file):
+        self.sc, self.train, self.file = sc, train, file
         self.rows, self.count = [], 0
 
     def add(self, rows):
@@ -123,7 +205,7 @@ class _Sink:
         self.count += len(rows["u"])
         self.rows = []
         time = np.arange(first, self.count) * self.sc.every * self.sc.dt
-        return _dataset(self.sc, self.train, rows, time, self.shapes)
+        return _dataset(self.sc, self.train, rows, time)
 
     def _flush(self):
         import h5netcdf
@@ -139,28 +221,22 @@ class _Sink:
                 if "time" in variable.dims:
                     f.variables[name][old:] = variable.values
 
-    def finish(self) -> xr.Dataset | None:
-        """The Dataset when in memory; else the last block goes to the file, and None."""
+    def finish(self, extra: dict | None = None) -> xr.Dataset | None:
+        """The Dataset when in memory; else the last block goes to the file, and None. ``extra``: variables
+        without a time dimension, known at the end (a following track's crossings)."""
         if self.file is None:
-            return self._block()
+            ds = self._block()
+            return ds.assign(extra) if extra else ds
         if self.rows:
             self._flush()
+        if extra:
+            xr.Dataset(extra).to_netcdf(self.file, mode="a", engine="h5netcdf")
         return None
 
 
-def _residuals(sc, x, P, rows: int = 4096):
-    """sum_w R(p, x_w(t)) P_w(t) at the subgrade points, deflection and stress, each (T, points)."""
-    points = np.array(sc.subgrade_points).T
-    out = [np.zeros((len(x), points.shape[1])) for _ in range(2)]
-    for start in range(0, len(x), rows):
-        block = slice(start, start + rows)
-        for total, R in zip(out, sc.track.continuum_residual(*points, x[block].ravel())):
-            total[block] = np.einsum("ptw,tw->tp", R.reshape(len(R), -1, x.shape[1]), P[block])
-    return out
-
-
-def _dataset(sc, train, out, time, shapes) -> xr.Dataset:
-    """The Dataset of a block of rows: u (vehicle DOFs, modal coordinates, residual deflections), acc, P, z."""
+def _dataset(sc, train, out, time) -> xr.Dataset:
+    """The Dataset of a block of rows: u (vehicle DOFs, modal coordinates, residual deflections), acc, P, z, the
+    signals at the probes and subgrade points, the segment's start."""
     from runtime import window
 
     nq, N = len(train.dofs), len(sc.track.omega)
@@ -168,10 +244,6 @@ def _dataset(sc, train, out, time, shapes) -> xr.Dataset:
     modal = out["u"][:, nq:nq + N]
     vehicles = [f"{k}:{name}" for k, name in enumerate(m.NAME for m in sc.modules)]
     x = train.x0[None, :] + train.speed * time[:, None]  # wheel positions (time, wheel)
-    rail = modal @ shapes["rail"]
-    if sc.correction and sc.probes:
-        rail += np.einsum("ptw,tw->tp", sc.track.residual(np.array(sc.probes), x.ravel()).reshape(
-            len(sc.probes), *x.shape), P)
     owner = np.array([int(w.split(":", 1)[0]) for w in train.wheels])
     inside = window.masks(sc.window, train.x0, train.speed, time, owner, len(vehicles))
     flag = {"units": "1", "long_name": f"1 where the sample counts for the indices, window {sc.window.label}"}
@@ -184,9 +256,11 @@ def _dataset(sc, train, out, time, shapes) -> xr.Dataset:
                                      {"units": "1", "long_name": "(P_static - P) / P_static"}),
             "wheel_displacement": (("time", "wheel"), out["z"], {"units": "m", "long_name": "wheel displacement, "
                                    "downward, from static equilibrium on rigid smooth rail"}),
-            "rail_deflection": (("time", "probe"), rail, {"units": "m"}),
+            "wheel_position": (("time", "wheel"), x, {"units": "m", "long_name": "wheel position, line coordinate"}),
+            "rail_deflection": (("time", "probe"), out["rail"], {"units": "m"}),
             "displacement": (("time", "dof"), out["u"][:, :nq], {"units": "m or rad"}),
-            "modal_coordinate": (("time", "mode"), modal, {"units": "kg^0.5 m"}),
+            "modal_coordinate": (("time", "mode"), modal, {"units": "kg^0.5 m", "long_name": "modal coordinates of "
+                                 "the track" + (" segment in use" if sc.following is not None else "")}),
             "in_window_wheel": (("time", "wheel"), inside.wheel.astype(np.int8), flag),
             "in_window_vehicle": (("time", "vehicle"), inside.vehicle.astype(np.int8), flag),
             "in_window_probe": (("time",), inside.probe.astype(np.int8), flag),
@@ -199,21 +273,26 @@ def _dataset(sc, train, out, time, shapes) -> xr.Dataset:
         attrs={"scenario": sc.text, "vtsgen_version": version(), "formulation": sc.formulation,
                "initial": sc.initial, "static_correction": int(sc.correction),
                "contact": "compatibility" if sc.contact is None else "hertz",
+               "extent": "section" if sc.following is None else "following",
                "window_start": sc.window.start, "window_end": sc.window.end, "window": sc.window.label,
+               "window_after": sc.window.after,
                "speed": sc.speed, "dt": sc.dt, "every": sc.every, "sperling_window": sc.sperling_window,
                "carbody_points": json.dumps(list(sc.carbody_points)),
                "vehicle_models": json.dumps({m.NAME: m.TOPOLOGY_SHA256 for m in sc.modules}, sort_keys=True)},
     )
+    if sc.following is not None:
+        f = sc.following
+        ds["segment_start"] = (("time",), out["origin"], {"units": "m", "long_name": "line position of the start of "
+                               "the track segment in use"})
+        ds.attrs.update(segment_length=f.length, segment_margin=f.margin, segment_shift=f.shift)
     if sc.contact is not None:
         ds["contact_compression"] = (("time", "wheel"), out["delta"], {"units": "m", "long_name": "compression of the "
                                      "wheel-rail contact, <= 0 off the rail"})
         ds.attrs.update(hertz_constant=sc.contact.constant, wheel_radius=sc.contact.wheel_radius)
-    if "subgrade" in shapes:
-        deflection, stress = shapes["subgrade"]
-        residual_d, residual_s = _residuals(sc, x, P) if sc.correction else (0.0, 0.0)
+    if sc.subgrade_points:
         note = "modes plus the static correction" if sc.correction else "the retained modes only"
-        ds["subgrade_deflection"] = (("time", "point"), modal @ deflection + residual_d, {"units": "m", "note": note})
-        ds["subgrade_stress"] = (("time", "point"), modal @ stress + residual_s,
+        ds["subgrade_deflection"] = (("time", "point"), out["subgrade_d"], {"units": "m", "note": note})
+        ds["subgrade_stress"] = (("time", "point"), out["subgrade_s"],
                                  {"units": "Pa", "long_name": "vertical stress, compression positive", "note": note})
         ds = ds.assign_coords(point=[f"x={a:g} m, depth={b:g} m" for a, b in sc.subgrade_points])
     return ds

@@ -186,7 +186,7 @@ def _probe_residual(x, trk, wk, probes, R_p, S_p):
         for w in range(W):
             value, minus_slope, plus_slope = 0.0, 0.0, 0.0
             if trk.kind == SINE:
-                if 0.0 <= x[w] <= length:
+                if 0.0 <= x[w] <= length and 0.0 <= xp <= length:  # zero off the section (or segment)
                     h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
                     minus, plus = xp - x[w], xp + x[w]
                     value = (hermite_table(abs(minus), h, values, slopes, False)
@@ -216,7 +216,7 @@ def _probe_residual_derivative(x, dx, trk, probes, dirs, j, S_p, dR_p):
         for w in range(W):
             if trk.kind == SINE:
                 value = 0.0
-                if 0.0 <= x[w] <= length:
+                if 0.0 <= x[w] <= length and 0.0 <= xp <= length:
                     minus, plus = xp - x[w], xp + x[w]
                     value = (-dx[w] + rho * minus) * S_p[p, w, 0] - (dx[w] + rho * plus) * S_p[p, w, 1]
                     if table:

@@ -2,6 +2,7 @@
 integral of their spectrum, exact derivatives, measured profiles, and every bad input with its fix."""
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -88,15 +89,41 @@ def test_same_seed_same_sample_other_seed_other_sample():
     assert not np.allclose(first[0], other[0])
 
 
-def test_blocked_sum_equals_direct_sum():
-    sample = ir.SpectralIrregularity(ir.SPECTRA["german_high"], 1.0, 80.0, components=777, seed=2)
-    x = np.random.default_rng(0).uniform(-50.0, 3000.0, size=(40, 3))
+def direct_sum(sample, x):
+    """The harmonic sum of a sample and its first three derivatives, term by term (the definition)."""
     psi = np.multiply.outer(x, sample.omega) + sample.phase
     a, w = sample.amplitude, sample.omega
-    direct = ((a * np.cos(psi)).sum(-1), -(a * w * np.sin(psi)).sum(-1), -(a * w**2 * np.cos(psi)).sum(-1))
-    for got, want in zip(sample.profile(x), direct):
-        assert got.shape == x.shape
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.abs(want).max())
+    return ((a * np.cos(psi)).sum(-1), -(a * w * np.sin(psi)).sum(-1), -(a * w**2 * np.cos(psi)).sum(-1),
+            (a * w**3 * np.sin(psi)).sum(-1))
+
+
+def test_the_grid_sample_is_the_harmonic_sum():
+    """At the nodes of its FFT grid the sample is the sum to rounding; between them its quintic interpolant is
+    within 1e-10, 1e-8, 1e-6 and 2e-4 of the largest value of z and its first three derivatives (found: 6e-12,
+    2e-9, 2e-7 and 2.4e-5 for this band, 32 nodes per shortest wavelength)."""
+    sample = ir.SpectralIrregularity(ir.SPECTRA["german_high"], 1.0, 80.0, components=777, seed=2)
+    h = sample.period / sample.grid
+    nodes = np.arange(-3, 2000) * h
+    for got, want in zip(sample.profile(nodes), direct_sum(sample, nodes)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    x = np.random.default_rng(0).uniform(-50.0, 3000.0, size=(400, 3))
+    got = (*sample.profile(x), sample.third_derivative(x))
+    for order, (value, want, bound) in enumerate(zip(got, direct_sum(sample, x), (1e-10, 1e-8, 1e-6, 2e-4))):
+        assert value.shape == x.shape
+        assert np.abs(value - want).max() < bound * np.abs(want).max(), order
+
+
+def test_a_random_sample_covers_the_run_without_repeating():
+    """Without ``components`` a scenario takes as many as make the period longer than the run; with them, a
+    period shorter than the run is refused."""
+    data = {"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 300.0},
+            "track": {"model": "beam", "extent": "following", "bending_stiffness": 1.33e7, "mass_per_length": 1500.0,
+                      "foundation_stiffness": 9.4e7, "damping_ratio": 0.05},
+            "irregularity": {"kind": "psd", "spectrum": "german_low", "seed": 1}, "solver": {"dt": 2e-4, "duration": 60.0}}
+    sc = scenario.load(data)
+    assert sc.irregularity.components > 2000 and sc.irregularity.period > 5000.0 + 9.0
+    with pytest.raises(InputError, match="irregularity.components.*repeats every"):
+        scenario.load({**data, "irregularity": {**data["irregularity"], "components": 2000}})
 
 
 def test_derivatives_are_exact_central_differences_converge_at_order_two():
@@ -277,7 +304,7 @@ def test_sample_period_shorter_than_the_run():
     ir.check_covers(sample, 0.0, 1000.0, c)
     (problem,) = c.problems
     assert problem.path == "irregularity.components" and "repeats every 202.02 m" in problem.message
-    needed = int(problem.fix.rsplit(" ", 1)[1])
+    needed = int(re.search(r"components >= (\d+)", problem.fix).group(1))
     assert check({"kind": "psd", "spectrum": "china_hsr", "seed": 1, "components": needed})[0].period >= 1000.0
 
 

@@ -85,7 +85,7 @@ def test_each_row_is_the_summary_of_its_case_simulated_alone(scenario_file, tmp_
         expected |= {f"peak_wheel_unloading_rate[{w}]": x for w, x in alone["peak_wheel_unloading_rate"].items()}
         expected |= {f"peak_rail_deflection[{p}]": x for p, x in alone["peak_rail_deflection"].items()}
         expected |= {f"{index}[{v}]": x for v, ride in alone["ride"].items() for index, x in ride.items()}
-        assert len(expected) == 1 + 4 + 1 + 2
+        assert len(expected) == 1 + 4 + 1 + 3  # the ride: Sperling W, its records, the Wk rms
         assert any(value is not None for value in expected.values())
         for column, value in expected.items():  # not counted (None) is an empty cell
             assert (row[column] == "") if value is None else float(row[column]) == pytest.approx(value, rel=1e-12), column

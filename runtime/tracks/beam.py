@@ -82,6 +82,28 @@ class BeamTrack:
         table = lambda s: periodic_hermite(s, h, values, slopes, 2 * self.length)  # noqa: E731
         return np.where(inside, table(x - xi) - table(x + xi), 0.0)
 
+    # --- a field carried to another segment (runtime/tracks/following.py) ------------------------------
+
+    def transfer_from(self, old, offset: float) -> np.ndarray:
+        """(N_new, N_old) modal coordinates on this beam, whose start is ``offset`` (m) ahead of ``old``'s, of a
+        field sum_n A_n phi_n on ``old`` (zero beyond it): T_mn = int m phi_m(xi) phi_old_n(xi + offset) dxi over
+        the overlap, in closed form. With theta = a_m xi, psi = b_n (xi + offset), 2 sin theta sin psi =
+        cos(theta - psi) - cos(theta + psi), and the integral over [xi0, xi1] of cos(kappa xi + phi) is
+        l cos(kappa (xi0 + xi1) / 2 + phi) sinc(kappa l / 2 pi), l = xi1 - xi0 (no cancellation as kappa -> 0)."""
+        if not isinstance(old, BeamTrack) or old.mass_per_length != self.mass_per_length:
+            raise TypeError("a beam's modes carry a field of a beam of the same mass per length only")
+        lo, hi = max(0.0, -offset), min(self.length, old.length - offset)
+        if hi <= lo:
+            return np.zeros((self.modes, old.modes))
+        a, b = self.wavenumbers[:, None], old.wavenumbers[None, :]
+        span, mid = hi - lo, 0.5 * (lo + hi)
+
+        def integral(kappa, phi):
+            return span * np.cos(kappa * mid + phi) * np.sinc(kappa * span / (2 * np.pi))
+
+        scale = 1.0 / math.sqrt(self.length * old.length)  # m c c_old / 2, c = sqrt(2 / (m L))
+        return scale * (integral(a - b, -b * offset) - integral(a + b, b * offset))
+
 
 def residual_table(L, EI, k, N: int):
     """(h, T, T') of T(s) on the nodes s_j = j h, 0 <= s_j <= 2L. The spacing is at most a quarter of 1/k_N
@@ -159,11 +181,15 @@ KEYS = {"model": "", "length": "m", "bending_stiffness": "N m^2", "mass_per_leng
         "foundation_stiffness": "N/m^2", "damping_ratio": "1", "modes": "1"}
 
 
-def from_table(table: dict, c, path: str = "track") -> BeamTrack | None:
-    """Check a scenario's ``[track]`` table with ``model = "beam"``; problems go to the collector ``c``."""
+def from_table(table: dict, c, path: str = "track", following: bool = False) -> BeamTrack | None:
+    """Check a scenario's ``[track]`` table with ``model = "beam"``; problems go to the collector ``c``. On a
+    following track (``following``) ``length`` and ``modes`` are the segment's, both optional: the returned
+    beam's length is then the given one or None, its modes the given number or None (made by
+    runtime.tracks.following.build once the train is known)."""
     from modelgen.checks import known_keys, number, whole
 
-    known_keys(c, table, path, KEYS, required=set(KEYS) - {"model"})
+    required = {"bending_stiffness", "mass_per_length", "foundation_stiffness", "damping_ratio"}
+    known_keys(c, table, path, KEYS, required=required if following else set(KEYS) - {"model"})
     length = number(c, table, path, "length", "m", positive=True)
     if length is not None and length > MAX_LENGTH:
         c.add(f"{path}.length", f"is {length:g} m, longer than a section can be ({MAX_LENGTH:g} m)",
@@ -175,6 +201,7 @@ def from_table(table: dict, c, path: str = "track") -> BeamTrack | None:
     xi = number(c, table, path, "damping_ratio", "1", positive=True, allow_zero=True)
     modes = whole(c, table, path, "modes", minimum=1, maximum=MAX_MODES,
                   fix="give the number of modes to keep, e.g. modes = 120")
-    if None in (length, ei, m, k, xi, modes):
+    if None in (ei, m, k, xi) or ((length is None or modes is None) and not following) \
+            or any(key in table and value is None for key, value in (("length", length), ("modes", modes))):
         return None
     return BeamTrack(length, ei, m, k, xi, modes)

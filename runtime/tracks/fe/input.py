@@ -23,16 +23,18 @@ ZONE_KEYS = {"layer": "", "start": "m", "end": "m", "youngs_modulus": "Pa", "poi
              "density": "kg/m^3"}
 
 
-def from_table(table: dict, c, path: str = "track") -> FETrack | None:
+def from_table(table: dict, c, path: str = "track", following: bool = False) -> FETrack | None:
     """Check a scenario's ``[track]`` table with ``model = "fe"``; problems go to the collector ``c``.
 
     Returns the track (no eigen-solve yet: the modes are computed or read from the cache on first
-    use), or None when the collector holds a problem.
+    use), or None when the collector holds a problem. On a following track (``following``) ``length`` is the
+    segment's and optional (None when not given), the zones are in line coordinates, anywhere, and the mesh's
+    size is checked per segment (:func:`segment`).
     """
     from modelgen.checks import join, known_keys, number, whole
 
     before = len(c.problems)
-    required = {"length", "element_size", "width", "ends", "rail", "pads", "sleepers", "layers"}
+    required = {"element_size", "width", "ends", "rail", "pads", "sleepers", "layers"} | (set() if following else {"length"})
     if not known_keys(c, table, path, TRACK_KEYS, required=required):
         return None
     length = number(c, table, path, "length", "m", positive=True)
@@ -79,27 +81,53 @@ def from_table(table: dict, c, path: str = "track") -> FETrack | None:
               f"({min(la.thickness for la in thin)} m thick)",
               f"give element_size <= {min(la.thickness for la in thin)} m, or thicker layers")
     names = [t["name"] for t in table.get("layers") or () if isinstance(t, dict) and isinstance(t.get("name"), str)]
-    zones = _zones(c, table.get("zones", []), join(path, "zones"), length, names if layers else None)
+    zones = _zones(c, table.get("zones", []), join(path, "zones"), None if following else length,
+                   names if layers else None)
 
-    values = (length, h, width, ends if ends in ENDS else None, modes or max_frequency, damping if damping is not None
-              else rayleigh, rail, pads, sleepers, layers, zones)
+    values = (length if not following else 0.0, h, width, ends if ends in ENDS else None, modes or max_frequency,
+              damping if damping is not None else rayleigh, rail, pads, sleepers, layers, zones)
     if len(c.problems) > before or any(v is None for v in values) or None in layers or None in zones:
-        return None
-    depth = sum(la.thickness for la in layers)
-    estimate = 2 * (length / h + 2 * len(zones) + 2) * (depth / h + len(layers) + 1) + 4 * length / spacing + 4
-    if estimate > MAX_DOFS:  # before any array is made
-        c.add(join(path, "element_size"), f"gives a mesh of about {estimate:.3g} degrees of freedom, more than {MAX_DOFS}",
-              "give a larger element_size or a shorter or shallower section")
         return None
     track = FETrack(length, h, width, ends, modes, max_frequency, damping, rayleigh, rail["bending_stiffness"],
                     rail["mass_per_length"], pads["stiffness"], pads["damping"], spacing, sleepers["mass"], bearing,
                     tuple(layers), tuple(zones), source=c.source)
+    return track if following else _sized(c, track, path)
+
+
+def _sized(c, track: FETrack, path: str) -> FETrack | None:
+    """The track, or None with a problem when its mesh is too large or has no more DOFs than the modes asked for."""
+    from modelgen.checks import join
+
+    depth = sum(la.thickness for la in track.layers)
+    h, length = track.element_size, track.length
+    estimate = 2 * (length / h + 2 * len(track.zones) + 2) * (depth / h + len(track.layers) + 1) \
+        + 4 * length / track.sleeper_spacing + 4
+    if estimate > MAX_DOFS:  # before any array is made
+        c.add(join(path, "element_size"), f"gives a mesh of about {estimate:.3g} degrees of freedom, more than {MAX_DOFS}",
+              "give a larger element_size or a shorter or shallower section")
+        return None
     grid = track.grid  # cheap: node coordinates only
-    if modes is not None and modes >= grid.free_dofs:
-        c.add(join(path, "modes"), f"asks for {modes} modes but the mesh has {grid.free_dofs} free degrees of freedom",
+    if track.modes is not None and track.modes >= grid.free_dofs:
+        c.add(join(path, "modes"), f"asks for {track.modes} modes but the mesh has {grid.free_dofs} free degrees of freedom",
               f"ask for at most {grid.free_dofs - 1} modes, or give a smaller element_size")
         return None
     return track
+
+
+def segment(c, template: FETrack, length: float, path: str = "track") -> FETrack | None:
+    """A following track's segment without zones (runtime/tracks/following.py): the template at ``length`` (a
+    multiple of the sleeper spacing), its continuum elements a whole fraction of the sleeper spacing (no longer
+    than element_size), so that the segments, which start on sleeper multiples, share their nodes; with
+    ``max_frequency``, the number of modes below it in this segment, kept for every segment (the state has one
+    size). None, with the problem in ``c``, when the mesh is too large."""
+    import dataclasses
+
+    a = template.sleeper_spacing
+    h = a / math.ceil(a / template.element_size - 1e-9)
+    plain = _sized(c, dataclasses.replace(template, length=length, element_size=h, zones=()), path)
+    if plain is not None and template.max_frequency is not None:
+        plain = dataclasses.replace(plain, modes=len(plain.omega), max_frequency=None)
+    return plain
 
 
 def _one_of(c, table, path, a, b, example) -> bool:
@@ -190,6 +218,9 @@ def _zones(c, raw, where, length, names) -> list:
         if start is not None and end is not None and length is not None and not 0 <= start < end <= length:
             c.add(p, f"spans {start} m to {end} m, not inside the section 0 to {length} m",
                   f"give 0 <= start < end <= {length}")
+            start = None
+        elif start is not None and end is not None and not start < end:  # a following track's line: anywhere
+            c.add(p, f"spans {start} m to {end} m: empty or reversed", "give start < end (m, line positions)")
             start = None
         props = [number(c, t, p, "youngs_modulus", "Pa", positive=True), _poisson(c, t, p),
                  number(c, t, p, "density", "kg/m^3", positive=True)]

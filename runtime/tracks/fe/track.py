@@ -181,6 +181,13 @@ class FETrack:
         """(nodes, N) rail slope of each mode at the nodes."""
         return self.rail_modes[1].T
 
+    def transfer_from(self, old, offset: float) -> np.ndarray:
+        """(N, N_old) modal coordinates here of a field of ``old`` (an FE section starting ``offset`` m before this
+        one on the line): runtime/tracks/fe/transfer.py."""
+        from runtime.tracks.fe.transfer import transfer
+
+        return transfer(old, self, offset)
+
     # --- the continuum and the static solution ----------------------------------------------------------
 
     def continuum_shapes(self, x, depth) -> tuple[np.ndarray, np.ndarray]:
