@@ -55,8 +55,8 @@ def test_an_endless_beam_reaches_the_closed_form_steady_state_far_down_the_line(
 @pytest.mark.parametrize("speed", [200.0, 400.0])
 def test_the_following_beam_is_one_long_section_in_its_interior(speed):
     """The same train over the same random profile on a 500 m section (one mode a metre) and on the following
-    beam: in the section's interior the wheel loads agree to 1 % of their dynamic part (found: 0.3 % and 0.6 %)
-    and the rail deflection at a probe to 0.2 % of its peak."""
+    beam: in the section's interior the wheel loads agree to 1 % of their dynamic part (found: 0.058 % and 0.29 %)
+    and the rail deflection at a probe to 0.1 % of its peak (found: 0.005 % and 0.019 %)."""
     base = {"train": {"vehicles": ["china_star_power_car"], "speed_kmh": speed, "start": 100.0},
             "irregularity": {"kind": "psd", "spectrum": "german_high", "seed": 5, "wavelength_min": 2.0,
                              "wavelength_max": 50.0},
@@ -68,32 +68,31 @@ def test_the_following_beam_is_one_long_section_in_its_interior(speed):
     dynamic = np.abs(section.wheel_load.values - section.static_wheel_load.values)[interior].max()
     assert np.abs(section.wheel_load.values - endless.wheel_load.values)[interior].max() < 0.01 * dynamic
     rail = section.rail_deflection.values[:, 0]
-    assert np.abs(rail - endless.rail_deflection.values[:, 0]).max() < 2e-3 * np.abs(rail).max()
+    assert np.abs(rail - endless.rail_deflection.values[:, 0]).max() < 1e-3 * np.abs(rail).max()
 
 
-FE = {"model": "fe", "element_size": 0.3, "width": 3.0, "damping_ratio": 0.05, "ends": "rollers", "max_frequency": 80.0,
+FE = {"model": "fe", "element_size": 0.6, "width": 3.0, "damping_ratio": 0.05, "ends": "rollers", "max_frequency": 80.0,
       "rail": {"bending_stiffness": 1.3248e7, "mass_per_length": 121.28},
       "pads": {"stiffness": 1.3e8, "damping": 1.5e5, "spacing": 0.6}, "sleepers": {"mass": 251.0},
-      "layers": [{"name": "ballast", "thickness": 0.5, "youngs_modulus": 1.5e8, "poisson_ratio": 0.27, "density": 1800.0},
-                 {"name": "subgrade", "thickness": 2.0, "youngs_modulus": 6.0e7, "poisson_ratio": 0.3, "density": 1900.0}],
-      "zones": [{"layer": "subgrade", "start": 70.2, "end": 76.2, "youngs_modulus": 2.0e7}]}
+      "layers": [{"name": "ballast", "thickness": 0.6, "youngs_modulus": 1.5e8, "poisson_ratio": 0.27, "density": 1800.0},
+                 {"name": "subgrade", "thickness": 1.8, "youngs_modulus": 6.0e7, "poisson_ratio": 0.3, "density": 1900.0}],
+      "zones": [{"layer": "subgrade", "start": 70.2, "end": 75.0, "youngs_modulus": 2.0e7}]}
 
 
 def test_the_following_fe_line_is_one_section_that_holds_the_run(tmp_path, monkeypatch):
     """A wagon over a soft zone at 150 km/h: one 150 m FE section holding the whole run against the following
-    FE line (its segments with the same mesh, the zone in line coordinates): after the first 0.1 s (the
-    starts differ) the wheel loads agree to 1 % of their dynamic part (found: 0.87 %), the rail deflection at
-    the zone's centre to 0.1 % of its peak (found: 0.026 %), and so does the subgrade stress under it."""
+    FE line (the default margin and shift; its segments share the section's mesh, the zone in line coordinates,
+    the modes below the same 80 Hz): after the first 0.1 s (the starts differ) the wheel loads agree to 1 % of
+    their dynamic part (found: 0.64 %, the largest just after a crossing), the rail deflection and the subgrade
+    stress in the zone to 0.1 % of their peaks (found: 0.027 % and 0.073 %)."""
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
     base = {"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 150.0, "start": 50.0},
             "irregularity": {"kind": "harmonic", "amplitude": 0.0005, "wavelength": 5.0},
             "solver": {"dt": 2e-4, "duration": 50.0 / (150.0 / 3.6)},
-            "output": {"probes": [73.2], "subgrade_points": [[73.2, 0.5]], "every": 2}}
+            "output": {"probes": [72.6], "subgrade_points": [[72.9, 0.9]], "every": 2}}  # inside an element: sigma jumps across them
     section = runtime.simulate({**base, "track": {**FE, "length": 150.0}})
-    line = copy.deepcopy(base)
-    line["track"] = {**FE, "extent": "following", "margin": 30.0}
-    sc = scenario.load(line)
-    assert sc.track.element_size == 0.3 and len({id(s.track) for s in segments(sc)}) > 2
+    sc = scenario.load({**base, "track": {**FE, "extent": "following"}})
+    assert len({id(s.track) for s in segments(sc)}) == 2  # two segments, each with the zone somewhere else
     endless = runtime.simulate(sc)
     later = section.time.values > 0.1
     dynamic = np.abs(section.wheel_load.values - section.static_wheel_load.values).max()
