@@ -94,6 +94,12 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
             gradient[p.name] = _finite_difference(sc, p, outputs)
     sizes = {"vehicle": len(sc.modules), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
     result = {"value": {}, "gradient": {}, "elasticity": {}}
+    empty = _empty(sc, outputs, sweeps.window)
+    if empty:  # never a bare null: which entry, which window, the fix
+        result["notes"] = empty
+        for output, entries in empty.items():
+            for entry, reason in entries.items():
+                warnings.warn(f"{sc.source}: {output} of {entry}: {reason}", stacklevel=2)
     start = 0
     for name in outputs:
         rows = slice(start, start + sizes[OUTPUTS[name]])
@@ -104,6 +110,24 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
         with np.errstate(divide="ignore", invalid="ignore"):  # undefined where J = 0
             result["elasticity"][name] = {p.name: _listed(gradient[p.name][rows] * p.value / J) for p in params}
     return result
+
+
+def _empty(sc, outputs: list[str], window: np.ndarray) -> dict:
+    """{output: {entry: why it has no value, and the fix}} for the entries with no sample inside the window."""
+    names = {"vehicle": [f"{k}:{m.NAME}" for k, m in enumerate(sc.modules)], "wheel": list(sc.train.wheels),
+             "probe": [f"probe {x:g} m" for x in sc.probes]}
+    counted = window.sum(axis=0)
+    first = {"vehicle": 0, "wheel": len(sc.modules), "probe": len(sc.modules) + len(sc.train.wheels)}
+    out = {}
+    for output in outputs:
+        kind = OUTPUTS[output]
+        what = {"vehicle": "has never all its wheels", "wheel": "is never", "probe": "has no wheel"}[kind]
+        for i, entry in enumerate(names[kind]):
+            if counted[first[kind] + i] == 0:
+                out.setdefault(output, {})[entry] = (
+                    f"{entry} {what} inside the window {sc.window.label}: no sample counts, so it has no value and no "
+                    "gradient; give [output] window, a longer [solver] duration or (on a section) a longer section")
+    return out
 
 
 def _listed(values) -> list:

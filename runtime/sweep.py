@@ -241,7 +241,8 @@ def _manifest(sc, grid, cases) -> dict:
 def write_summary(out: Path, grid: dict, cases: list[Case], rows: dict) -> Path:
     """summary.csv: one row per finished or failed case (``rows`` by case id, None for the others), in grid order."""
     present = [rows[case.id] for case in cases if rows.get(case.id) is not None]
-    columns = list(dict.fromkeys(["case_id", *grid, "status", "error", *(k for r in present for k in r)]))
+    columns = list(dict.fromkeys(["case_id", *grid, "status", "error", *(k for r in present for k in r if k != "notes"),
+                                  "notes"]))
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
@@ -271,6 +272,7 @@ def summary_columns(summary: dict) -> dict:
                for name, value in summary[kind].items()}
     columns.update({f"{index}[{vehicle}]": value for vehicle, ride in summary["ride"].items()
                     for index, value in ride.items()})
+    columns["notes"] = "; ".join(summary.get("not_counted", {}).values())  # why an empty cell is empty
     return columns
 
 

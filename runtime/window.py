@@ -43,7 +43,7 @@ class Window:
     @property
     def label(self) -> str:
         if self.after > 0:
-            return f"{self.start:g}-{self.end:g} m from t = {self.after:.3g} s (default: the whole run after the " \
+            return f"{self.start:g} to {self.end:g} m from t = {self.after:.3g} s (default: the whole run after the " \
                    f"start-up, {self.why})"
         if self.margin is None:
             return f"{self.start:g}-{self.end:g} m (given)"
@@ -80,7 +80,8 @@ def default_following(x0: np.ndarray, speed: float, duration: float, train) -> W
         if 1.0 / -lam[i].real > slowest:
             slowest, frequency = 1.0 / -lam[i].real, abs(lam[i].imag) / (2 * math.pi)
     after = STARTUP_DECAYS * slowest
-    why = f"{STARTUP_DECAYS:g} decay times of the slowest vehicle mode, {slowest:.3g} s at {frequency:.3g} Hz"
+    mode = f"{frequency:.3g} Hz" if frequency > 0 else "not oscillating"
+    why = f"{STARTUP_DECAYS:g} decay times of the slowest vehicle mode, {slowest:.3g} s ({mode})"
     return Window(float(x0.min()), float(x0.max()) + speed * duration, None, None, after, why)
 
 

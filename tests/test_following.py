@@ -151,3 +151,17 @@ def test_bad_input(change, words):
             "solver": {"dt": 5e-4, "duration": 1.0}}
     with pytest.raises(InputError, match=words.replace("[", r"\[")):
         scenario.load({**data, **change})
+
+
+def test_no_silent_emptiness():
+    """A run shorter than the start-up: nothing counts. The summary says why for each item, and the sensitivities
+    warn, naming the entry, the window and the fix, and give the reasons under "notes"."""
+    data = {"train": {"vehicles": ["double_deck_coach"], "speed_kmh": 200.0}, "track": ENDLESS,
+            "solver": {"dt": 5e-4, "duration": 0.3}, "output": {"probes": [20.0]}}
+    summary = results.summary(runtime.simulate(data))
+    counted = [r for r in summary["assessment"] if r["status"] != "not counted"]
+    assert not counted and all("window" in r["reason"] for r in summary["assessment"])
+    with pytest.warns(UserWarning, match=r"carbody_acceleration_rms of 0:double_deck_coach: .*window .* from t = 0.569 s"):
+        result = runtime.sensitivity(data, wrt=["track.damping_ratio"], of=["carbody_acceleration_rms"])
+    assert result["value"]["carbody_acceleration_rms"] == [None]
+    assert "give [output] window" in result["notes"]["carbody_acceleration_rms"]["0:double_deck_coach"]

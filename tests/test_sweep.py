@@ -217,3 +217,19 @@ def test_bad_input_exits_2_and_writes_nothing(scenario_file, tmp_path, args, wor
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err, err
     assert not out.exists()
+
+
+def test_a_sweep_on_a_following_track_says_what_it_could_not_count(tmp_path, cluster):
+    """Two speeds on a following beam; the runs are shorter than one 5 s Sperling record: the cells are empty and
+    the notes column says why."""
+    path = tmp_path / "line.toml"
+    path.write_text(SCENARIO.format(duration=0.6).replace('model = "beam"\nlength = 40.0', 'model = "beam"\n'
+                                                          'extent = "following"').replace(
+        "probes = [20.0]", "probes = [20.0]\nwindow = [0.0, 60.0]"))
+    out = tmp_path / "out"
+    sweep.sweep(path, ["train.speed_kmh=150,200"], out, scheduler=cluster, progress=False)
+    found = rows(out)
+    assert [r["status"] for r in found] == ["done", "done"]
+    for r in found:
+        assert r["sperling_w[0:double_deck_coach]"] == "" and "shorter than one Sperling record" in r["notes"]
+        assert float(r["wk_rms[0:double_deck_coach]"]) > 0
