@@ -1,11 +1,11 @@
 """Before and after: the set-up artefacts that the defaults remove (docs/artefacts.md).
 
-Top: examples/reference_train.toml, the train standing on the section at t = 0. Started at rest with
-the loads applied as a step (initial = "rest", the old behaviour), the wheels and car bodies swing
-for a tenth of a second; from the static start (the default) they do not. Bottom: the leading wheel
-of examples/harmonic_beam.toml along the whole run; the peaks at the ends of the section are the
-set-up, the default window leaves them out. Writes docs/artefacts.png and prints the peaks the
-summary reports each way. Usage: python examples/artefacts.py
+Top: examples/reference_train.toml, the train standing on the section at t = 0. Started at rest with the loads
+applied as a step (initial = "rest", the old behaviour), the wheels and car bodies swing for a tenth of a
+second; from the static start (the default) they do not. Bottom: the leading wheel of
+examples/harmonic_beam.toml along the whole run; the peaks at the ends of the section are the set-up, the
+default window leaves them out. Writes artefacts.png into ./example_output (--out DIR), or into docs/ with
+--docs, and prints the peaks the summary reports each way. Usage: python examples/artefacts.py
 """
 
 from pathlib import Path
@@ -15,6 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from figures import target  # noqa: E402
 from runtime import results, scenario  # noqa: E402
 from runtime.simulation import simulate  # noqa: E402
 
@@ -57,7 +58,7 @@ def main():
                 title="harmonic example at 300 km/h: the end spikes lie outside the window", ylim=(-0.5, 1.0))
     axes[2].legend(fontsize=8)
     axes[2].grid(alpha=0.3)
-    out = HERE.parent / "docs" / "artefacts.png"
+    out = target("artefacts.png", __doc__)
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 

@@ -1,10 +1,10 @@
 """Compatibility against Hertz contact over a dipped weld (docs/contact.md).
 
-examples/dipped_weld.toml run twice: with the paper's displacement compatibility, which holds the
-leading wheelset to the rail in tension through the dip, and with the Hertz spring, with which it
-leaves the rail and lands on the dip's far side. Top: the leading wheelset's load along the track;
-bottom: its contact compression (Hertz), below zero in flight. Writes docs/contact.png and prints
-the peak loads and the time off the rail. Usage: python examples/contact.py
+examples/dipped_weld.toml run twice: with the paper's displacement compatibility, which holds the leading
+wheelset to the rail in tension through the dip, and with the Hertz spring, with which it leaves the rail and
+lands on the dip's far side. Top: the leading wheelset's load along the track; bottom: its contact compression
+(Hertz), below zero in flight. Writes contact.png into ./example_output (--out DIR), or into docs/ with
+--docs, and prints the peak loads and the time off the rail. Usage: python examples/contact.py
 """
 
 from pathlib import Path
@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from figures import target  # noqa: E402
 from runtime import results, scenario  # noqa: E402
 from runtime.simulation import simulate  # noqa: E402
 
@@ -47,7 +48,7 @@ def main():
     axes[1].set_ylabel("Hertz contact compression (um)")
     axes[1].set_xlabel("position of the leading wheelset (m)")
     axes[1].set_xlim(dip.position - 4, dip.position + 6)
-    fig.savefig(HERE.parent / "docs" / "contact.png", dpi=110)
+    fig.savefig(target("contact.png", __doc__), dpi=110)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,10 @@
 """How much the convective terms matter: the paper's formulation (Eqs. 11-14) against the full one,
 on examples/harmonic_beam.toml at 200, 300 and 400 km/h, with the defaults otherwise (static start,
-static correction). Writes docs/formulations.png and prints the leading wheel's load while it is in
+static correction). Writes formulations.png into ./example_output (--out DIR), or into docs/ with --docs, and prints the leading wheel's load while it is in
 the default window, and the peak rail deflection at the probe. Usage: python examples/formulations.py
+
+
+
 """
 
 from pathlib import Path
@@ -10,8 +13,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
+from figures import target  # noqa: E402
 from runtime import scenario  # noqa: E402
 from runtime.simulation import simulate  # noqa: E402
 
@@ -44,7 +47,7 @@ def main():
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("position of the wheel on the track (m); the section spans 0-200 m")
-    out = HERE.parent / "docs" / "formulations.png"
+    out = target("formulations.png", __doc__)
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 

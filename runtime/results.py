@@ -261,8 +261,8 @@ def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
             for w, v in zip(wheels, values.T):
                 ax.plot(time, v, lw=0.8, label=str(ds.wheel.values[w]).split(":", 1)[1])
             focus(ax, values, thin.in_window_wheel.values[:, wheels] == 1)
-            ax.set_title(f"{vehicle} (y range: the window's; the section's ends spike outside it)", fontsize=8,
-                         loc="left")
+            ends = "" if ds.attrs.get("extent") == "following" else "; the section's ends spike outside it"
+            ax.set_title(f"{vehicle} (y range: the window's{ends})", fontsize=8, loc="left")
             ax.set_ylabel(label, fontsize=8)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, ncol=3, loc="upper left", bbox_to_anchor=(1.0, 1.0))
