@@ -234,23 +234,24 @@ class CompiledStepper(StructuredStepper):
             self.coupling.train.x0 - origin, dtype=float)})
         return moved
 
-    def advance(self, i0: int, steps: int, u, v, a, every: int):
-        """Steps i0+1 .. i0+steps; returns (u, v, a, records, failed) with the rows of the steps i % every == 0."""
+    def advance(self, i0: int, steps: int, u, v, a, every: int, rates: bool = False):
+        """Steps i0+1 .. i0+steps; returns (u, v, a, records, failed) with the rows of the steps i % every == 0
+        (with ``rates`` the modal velocities and accelerations too: runtime.coupling.Stepper.advance)."""
         c = self.coupling
         times = (i0 + 1 + np.arange(steps)) * self.newmark.dt
         x = c.train.x0[None, :] + c.train.speed * times[:, None]
         r, dr, ddr = (np.ascontiguousarray(p.reshape(x.shape)) for p in c.irregularity.profile(x.ravel()))
         rows = np.nonzero((i0 + 1 + np.arange(steps)) % every == 0)[0]
-        out = {"u": np.empty((rows.size, c.size)), "acc": np.empty((rows.size, c.nq)), "P": np.empty((rows.size, c.W)),
-               "z": np.empty((rows.size, c.W))}
+        out = {"u": np.empty((rows.size, c.size)), "acc": np.empty((rows.size, c.nq + c.N * rates)),
+               "vel": np.empty((rows.size, c.N * rates)), "P": np.empty((rows.size, c.W)), "z": np.empty((rows.size, c.W))}
         u, v, a = u.copy(), v.copy(), a.copy()
         wk = work(c.N, c.W)
         if c.contact is not None:
             out["delta"] = np.empty((rows.size, c.W))
             status = np.zeros(1, dtype=np.int64)
             failed = _advance_hertz(times, r, u, v, a, c.nq, self.vehicle, self.track, self.step_constants, wk,
-                                    self.static_compression, self.hertz, rows, out["u"], out["acc"], out["P"],
-                                    out["z"], out["delta"], status)
+                                    self.static_compression, self.hertz, rows, out["u"], out["acc"], out["vel"],
+                                    out["P"], out["z"], out["delta"], status)
             if status[0] == 2:
                 step = i0 + failed + 1
                 raise SimulationError(f"the Hertz contact did not converge at step {step} (t = {step * self.newmark.dt:.6g} "
@@ -262,7 +263,7 @@ class CompiledStepper(StructuredStepper):
             load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
                                           - V**2 * tr.wheel_mass * ddr)
             failed = _advance(times, r, dr, ddr, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
-                              self.step_constants, wk, rows, out["u"], out["acc"], out["P"], out["z"])
+                              self.step_constants, wk, rows, out["u"], out["acc"], out["vel"], out["P"], out["z"])
         if failed >= 0:
             out = {key: value[rows < failed] for key, value in out.items()}
         return u, v, a, out, failed
@@ -900,9 +901,11 @@ def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
 
 
 @numba.njit(cache=True)
-def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u, out_acc, out_P, out_z):
+def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u, out_acc, out_vel, out_P,
+             out_z):
     """The steps of StructuredStepper.step, in place on u, v, a: per step _step and the Newmark update. Records
-    the steps ``rows``; returns the index of the first step whose state is not finite, -1 for none."""
+    the steps ``rows`` (the accelerations of the first out_acc.shape[1] unknowns, the velocities of the first
+    out_vel.shape[1] modes); returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
     new = np.empty(u.size)
     z, zd, zdd, P, at = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W))
@@ -915,7 +918,8 @@ def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, ro
             _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
             _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
             out_u[row] = u
-            out_acc[row] = a[:nq]
+            out_acc[row] = a[:out_acc.shape[1]]
+            out_vel[row] = v[nq:nq + out_vel.shape[1]]
             out_P[row] = P
             out_z[row] = z
             row += 1
@@ -1020,8 +1024,8 @@ def _step_hertz(x, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, ne
 
 
 @numba.njit(cache=True)
-def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows, out_u, out_acc, out_P, out_z,
-                   out_delta, status):
+def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows, out_u, out_acc, out_vel, out_P,
+                   out_z, out_delta, status):
     """The steps of StructuredStepper._hertz_step (_step_hertz), in place on u, v, a. Returns the index of the
     first step that failed, -1 for none; status[0] is then 1 when the state became non-finite and 2 when
     the contact iterations did not converge."""
@@ -1038,7 +1042,8 @@ def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows,
         _newmark_update(u, v, a, new, n, s)
         if row < rows.size and rows[row] == i:
             out_u[row] = u
-            out_acc[row] = a[:nq]
+            out_acc[row] = a[:out_acc.shape[1]]
+            out_vel[row] = v[nq:nq + out_vel.shape[1]]
             out_P[row] = P
             out_z[row] = u[nq + N:n]
             out_delta[row] = u[n:]

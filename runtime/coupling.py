@@ -293,12 +293,14 @@ class Stepper:
         moved.coupling = self.coupling.at(origin)
         return moved
 
-    def advance(self, i0: int, steps: int, u, v, a, every: int):
+    def advance(self, i0: int, steps: int, u, v, a, every: int, rates: bool = False):
         """Steps i0+1 .. i0+steps. Returns (u, v, a, records, failed): the rows of u, the vehicle
-        accelerations, the wheel loads and wheel displacements at the steps i % every == 0, and the
-        index in the chunk of the first step whose state is not finite (-1: none)."""
+        accelerations (with ``rates`` the modal accelerations after them, and the modal velocities as "vel"),
+        the wheel loads and wheel displacements at the steps i % every == 0, and the index in the chunk of the
+        first step whose state is not finite (-1: none)."""
         c = self.coupling
-        rows = {"u": [], "acc": [], "P": [], "z": []}
+        width = c.nq + c.N * rates
+        rows = {"u": [], "acc": [], "vel": [], "P": [], "z": []}
         if c.contact is not None:
             rows["delta"] = []
         failed = -1
@@ -310,12 +312,13 @@ class Stepper:
             if i % every == 0:
                 z, _, _, P = c.wheels(k, u, v, a)
                 rows["u"].append(u)
-                rows["acc"].append(a[: c.nq])
+                rows["acc"].append(a[:width])
+                rows["vel"].append(v[c.nq:c.nq + c.N * rates])
                 rows["P"].append(P)
                 rows["z"].append(z)
                 if c.contact is not None:
                     rows["delta"].append(u[c.dynamic:])
-        sizes = {"u": c.size, "acc": c.nq, "P": c.W, "z": c.W, "delta": c.W}
+        sizes = {"u": c.size, "acc": width, "vel": c.N * rates, "P": c.W, "z": c.W, "delta": c.W}
         return u, v, a, {key: np.array(r).reshape(-1, sizes[key]) for key, r in rows.items()}, failed
 
 

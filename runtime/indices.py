@@ -133,6 +133,9 @@ INDICES = {  # name: (unit, what the value is)
     "rail_deflection_peak": ("m", "peak downward rail deflection"),
     "subgrade_deflection_peak": ("m", "peak downward deflection at a subgrade point"),
     "subgrade_stress_peak": ("Pa", "peak vertical stress at a subgrade point, compression positive"),
+    "sleeper_displacement_peak": ("m", "peak downward displacement of a sleeper"),
+    "ballast_acceleration_peak": ("m/s^2", "peak |acceleration| of the ballast under a sleeper"),
+    "subgrade_force_peak": ("N", "peak force on the subgrade under a sleeper, compression positive"),
 }
 
 

@@ -44,6 +44,9 @@ def summary(ds: xr.Dataset) -> dict:
             "unloading": np.full(len(wheels), -np.inf), "rail": np.full(len(probes), -np.inf)}
     if subgrade:
         peak["subgrade_d"] = peak["subgrade_s"] = np.full(ds.sizes["point"], -np.inf)
+    sleepers = "sleeper_displacement" in ds
+    if sleepers:
+        peak["sleeper"], peak["ballast"], peak["force"] = (np.full(ds.sizes["sleeper_probe"], -np.inf) for _ in range(3))
     tension = np.zeros(len(wheels), dtype=np.int64)
     onset = {}
     x0, speed = ds.wheel_start_position.values, float(ds.attrs["speed"])
@@ -63,6 +66,11 @@ def summary(ds: xr.Dataset) -> dict:
         peak["unloading"] = np.maximum(peak["unloading"], masked_max(b.wheel_unloading_rate.values, in_wheel))
         if probes:
             peak["rail"] = np.maximum(peak["rail"], masked_max(b.rail_deflection.values, in_probe[:, None]))
+        if sleepers:
+            for key, name, signed in (("sleeper", "sleeper_displacement", True), ("ballast", "ballast_acceleration", False),
+                                      ("force", "subgrade_force", True)):
+                values = b[name].values if signed else np.abs(b[name].values)
+                peak[key] = np.maximum(peak[key], masked_max(values, in_probe[:, None]))
         if subgrade:
             peak["subgrade_d"] = np.maximum(peak["subgrade_d"], masked_max(b.subgrade_deflection.values, in_probe[:, None]))
             peak["subgrade_s"] = np.maximum(peak["subgrade_s"], masked_max(b.subgrade_stress.values, in_probe[:, None]))
@@ -116,6 +124,11 @@ def summary(ds: xr.Dataset) -> dict:
         "warnings": warnings,
         "not_counted": reasons,
     }
+    if sleepers:
+        names = [f"sleeper nearest {x:g} m" for x in ds.sleeper_probe.values]
+        out["peak_sleeper_displacement"] = listed(names, peak["sleeper"])
+        out["peak_ballast_acceleration"] = listed(names, peak["ballast"])
+        out["peak_subgrade_force"] = listed(names, peak["force"])
     if subgrade:
         out["peak_subgrade_deflection"] = listed(ds.point.values, peak["subgrade_d"])
         out["peak_subgrade_stress"] = listed(ds.point.values, peak["subgrade_s"])
@@ -143,6 +156,9 @@ def _assessment(out: dict, vehicles: list[str], points: list[float]) -> list[dic
     items += [(f"probe {p} m", None, {"rail_deflection_peak": v}) for p, v in out["peak_rail_deflection"].items()]
     items += [(f"subgrade {p}", None, {"subgrade_deflection_peak": v, "subgrade_stress_peak": out["peak_subgrade_stress"][p]})
               for p, v in out.get("peak_subgrade_deflection", {}).items()]
+    items += [(s, None, {"sleeper_displacement_peak": v, "ballast_acceleration_peak": out["peak_ballast_acceleration"][s],
+                         "subgrade_force_peak": out["peak_subgrade_force"][s]})
+              for s, v in out.get("peak_sleeper_displacement", {}).items()]
     rows = []
     for item, owner, values in items:
         for row in indices.assess({k: v for k, v in values.items() if v is not None}):
@@ -171,7 +187,7 @@ def format_summary(data: dict) -> str:
     head = ("item", "index", "value", "limit", "level / source", "")
     lines, previous = [head], None
     for r in data["assessment"]:
-        scale, unit = {"m": (1e3, "mm"), "Pa": (1e-3, "kPa")}.get(r["unit"], (1.0, r["unit"]))
+        scale, unit = {"m": (1e3, "mm"), "Pa": (1e-3, "kPa"), "N": (1e-3, "kN")}.get(r["unit"], (1.0, r["unit"]))
         limit = "-" if r["limit"] is None else f"{r['limit'] * scale:.3g}"
         verdict = {"pass": "pass", "fail": "FAIL", "invalid": "INVALID", "not counted": "not counted"}.get(r["status"], "")
         source = "" if r["source"] is None else f"{r['level']}, {r['source']}"
@@ -210,7 +226,8 @@ DRAWN_POINTS = 20_000  # samples drawn per line at most: a longer series is draw
 
 def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
     """PNG files in ``directory``, returned: per vehicle a panel of its wheels' loads and unloading rates,
-    the car-body accelerations, the rail deflections, each against time with the window shaded, and the
+    the car-body accelerations, the rail deflections, the sleepers' signals (ballasted track), each against
+    time with the window shaded, and the
     PSD of the car-body accelerations over the indices' band. A long run is drawn at every k-th sample
     (the PSD uses every sample of the window)."""
     import matplotlib
@@ -288,6 +305,19 @@ def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
         save(fig, "rail_deflection")
+    if "sleeper_displacement" in ds:  # the ballasted track: per sleeper probe, its three signals
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, layout="constrained")
+        for name, scale, label, ax in (("sleeper_displacement", 1e3, "sleeper displacement (mm)", axes[0]),
+                                       ("ballast_acceleration", 1.0, "ballast acceleration (m/s$^2$)", axes[1]),
+                                       ("subgrade_force", 1e-3, "force on the subgrade (kN)", axes[2])):
+            for j, x in enumerate(ds.sleeper_probe.values):
+                ax.plot(time, thin[name].values[:, j] * scale, lw=0.8, label=f"sleeper nearest {x:g} m")
+            shade(ax, thin.in_window_probe.values == 1, "a wheel in the window")
+            ax.set_ylabel(label, fontsize=8)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+        axes[-1].set_xlabel("time (s)" + note)
+        save(fig, "sleepers")
     fs = 1.0 / float(ds.time.values[1] - ds.time.values[0])
     signals = {}
     for k, vehicle in enumerate(vehicles):

@@ -69,6 +69,7 @@ class Scenario:
     sperling_window: float  # s, record length of the Sperling index
     following: object = None  # runtime.tracks.following.FollowingTrack of a track without ends; ``track`` is then
     # the model of its first segment
+    sleeper_probes: tuple[float, ...] = ()  # the sleepers nearest these positions (ballasted track)
 
     @property
     def steps(self) -> int:
@@ -142,7 +143,8 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
         c.add("solver.formulation", '"paper" applies to the compatibility contact only: with Hertz contact the wheels '
               "are degrees of freedom and the moving contact point is exact", 'leave formulation out with [contact] '
               'model = "hertz", or use model = "compatibility" to reproduce the paper')
-    probes, every, points, sperling_window, subgrade, window = _output(c, data.get("output", {}), track, extent is not None)
+    probes, every, points, sperling_window, subgrade, window, sleepers = _output(c, data.get("output", {}), track,
+                                                                                extent is not None)
     c.raise_if_any()
 
     speed = speed_kmh / 3.6
@@ -195,7 +197,8 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
                     dt=dt, duration=duration, formulation=formulation, initial=initial, correction=correction,
                     contact=contact,
                     window=window, beta=beta, gamma=gamma, probes=probes, every=every, carbody_points=points,
-                    sperling_window=sperling_window, subgrade_points=subgrade, following=following)
+                    sperling_window=sperling_window, subgrade_points=subgrade, following=following,
+                    sleeper_probes=sleepers)
 
 
 def _time_step(c: Collector, dt: float, speed: float, track, irregularity, modules, parameters, contact,
@@ -343,8 +346,14 @@ def _track(c: Collector, table):
         from runtime.tracks import fe
 
         track = fe.from_table(table, c, "track", following=moving)
+    elif model == "ballasted":
+        from runtime.tracks import ballasted
+
+        track = ballasted.from_table(table, c, "track", following=moving)
     else:
-        c.add("track.model", f"must be \"beam\" or \"fe\", got {model!r}", 'write model = "beam" (analytic) or model = "fe"')
+        c.add("track.model", f"must be \"beam\", \"fe\" or \"ballasted\", got {model!r}",
+              'write model = "beam" (analytic), "fe" (the paper\'s FE section) or "ballasted" (rail, sleepers, ballast '
+              'and subgrade)')
         return None, correction, None
     return track, correction, (margin, shift) if moving else None
 
@@ -365,10 +374,14 @@ def _following(c: Collector, template, extent, x0, speed: float, dt: float):
             return dataclasses.replace(template, length=length, modes=modes)
 
         return following.build(c, segment, (), margin, shift, template.length, span, rear, speed, dt, 1.0)
+    from runtime.tracks.ballasted import BallastedTrack
+    from runtime.tracks.ballasted import segment as ballasted_segment
     from runtime.tracks.fe import input as fe_input
 
-    return following.build(c, lambda length: fe_input.segment(c, template, length), template.zones, margin, shift,
-                           template.length, span, rear, speed, dt, template.sleeper_spacing)
+    make = (lambda length: ballasted_segment(template, length)) if isinstance(template, BallastedTrack) else \
+        (lambda length: fe_input.segment(c, template, length))
+    return following.build(c, make, template.zones, margin, shift, template.length, span, rear, speed, dt,
+                           template.sleeper_spacing)
 
 
 def _irregularity(c: Collector, table, base_dir: Path):
@@ -410,8 +423,9 @@ def _solver(c: Collector, table):
 def _output(c: Collector, table, track, line: bool = False):
     """The [output] table; on a following track (``line``) positions are line coordinates, anywhere."""
     if not known_keys(c, table, "output", {"probes": False, "every": False, "carbody_points": False,
-                                           "sperling_window": False, "subgrade_points": False, "window": False}):
-        return (), 1, (), 5.0, (), None
+                                           "sperling_window": False, "subgrade_points": False, "window": False,
+                                           "sleeper_probes": False}):
+        return (), 1, (), 5.0, (), None, ()
     probes = table.get("probes", [])
     if not isinstance(probes, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in probes):
         c.add("output.probes", f"must be an array of positions in m, got {probes!r}", "write for example probes = [60.0]")
@@ -448,5 +462,19 @@ def _output(c: Collector, table, track, line: bool = False):
                 c.add(f"output.subgrade_points[{i}]", f"({x}, {d}) is outside the section (0..{track.length} m, "
                       f"depth 0..{depth:g} m)", fix)
     window = window_module.from_table(c, table, None if line else track) if track is not None else None
+    sleepers = table.get("sleeper_probes", [])
+    fix = "write for example sleeper_probes = [30.0] (m: the sleeper nearest each position)"
+    if not isinstance(sleepers, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                  and math.isfinite(x) for x in sleepers):
+        c.add("output.sleeper_probes", f"must be an array of finite positions in m, got {sleepers!r}", fix)
+        sleepers = []
+    elif sleepers and track is not None and not hasattr(track, "support_shapes"):
+        c.add("output.sleeper_probes", "needs a track with sleepers and ballast", 'use [track] model = "ballasted", or '
+              "leave the key out")
+        sleepers = []
+    elif track is not None and not line:
+        for i, x in enumerate(sleepers):
+            if not 0.0 <= x <= track.length:
+                c.add(f"output.sleeper_probes[{i}]", f"{x} m is outside the track section 0..{track.length} m", fix)
     return (tuple(float(x) for x in probes), every, tuple(float(x) for x in points), sperling,
-            tuple((float(x), float(d)) for x, d in subgrade), window)
+            tuple((float(x), float(d)) for x, d in subgrade), window, tuple(float(x) for x in sleepers))

@@ -104,6 +104,7 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
     step = steppers(plan[0])
     coupling = step.coupling
     nq, N = coupling.nq, coupling.N
+    rates = bool(sc.sleeper_probes)  # the sleepers' outputs need the modal velocities and accelerations
     shifts = []
     with contextlib.ExitStack() as stack:  # with ``out``: a temporary file, renamed onto out at the end
         sink = _Sink(sc, coupling.train, stack.enter_context(atomic_path(out)) if out is not None else None)
@@ -112,7 +113,8 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
             raise SimulationError(f"{sc.source}: the initial state is not finite (step 0, t = 0 s); check "
                                   "the irregularity and the parameters")
         z, _, _, P = coupling.wheels(coupling.kinematics(0.0), u, v, a)
-        first = {"u": u[None], "acc": a[None, :nq], "P": P[None], "z": z[None]}
+        first = {"u": u[None], "acc": a[None, :nq + N * rates], "vel": v[None, nq:nq + N * rates], "P": P[None],
+                 "z": z[None]}
         if sc.contact is not None:
             first["delta"] = u[None, coupling.dynamic:]
         sink.add(_with_probes(sc, plan[0], first, np.zeros(1)))
@@ -128,7 +130,7 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
                 for i0 in range(segment.first, segment.last, CHUNK):
                     n = min(CHUNK, segment.last - i0)
                     try:
-                        u, v, a, rows, failed = step.advance(i0, n, u, v, a, sc.every)
+                        u, v, a, rows, failed = step.advance(i0, n, u, v, a, sc.every, rates)
                     except SimulationError as exc:  # a contact solve that did not converge: name the scenario
                         raise SimulationError(f"{sc.source}: {exc}") from None
                     if failed >= 0:
@@ -172,6 +174,22 @@ def _with_probes(sc, segment, rows: dict, time: np.ndarray) -> dict:
                 for total, R in zip((deflection, stress), track.continuum_residual(px, depth, x.ravel())):
                     total[:, inside] += np.einsum("ptw,tw->tp", R.reshape(len(px), *x.shape), P)
         out["subgrade_d"], out["subgrade_s"] = deflection, stress
+    if sc.sleeper_probes:
+        nq = len(sc.train.dofs)
+        s = track.nearest_sleepers(np.array(sc.sleeper_probes) - origin)
+        sleeper, ballast = track.support_shapes(s)
+        y_s, y_b = modal @ sleeper, modal @ ballast
+        if sc.correction:
+            R_s, R_b = (R.reshape(len(s), *x.shape) for R in track.support_residual(s, x.ravel()))
+            y_s += np.einsum("ptw,tw->tp", R_s, P)
+            y_b += np.einsum("ptw,tw->tp", R_b, P)
+        k_f, c_f = (np.where(s >= 0, track.values[key][np.maximum(s, 0)], 0.0)
+                    for key in ("subgrade.stiffness", "subgrade.damping"))
+        out["sleeper"] = y_s
+        out["ballast_acc"] = rows["acc"][:, nq:nq + N] @ ballast
+        out["subgrade_force"] = k_f * y_b + c_f * (rows["vel"] @ ballast)
+        out["sleeper_position"] = np.where(s >= 0, track.sleepers[np.maximum(s, 0)] + origin, np.nan)[None].repeat(
+            len(time), axis=0)
     out["origin"] = np.full(len(time), origin)
     return out
 
@@ -289,6 +307,18 @@ def _dataset(sc, train, out, time) -> xr.Dataset:
         ds["contact_compression"] = (("time", "wheel"), out["delta"], {"units": "m", "long_name": "compression of the "
                                      "wheel-rail contact, <= 0 off the rail"})
         ds.attrs.update(hertz_constant=sc.contact.constant, wheel_radius=sc.contact.wheel_radius)
+    if sc.sleeper_probes:
+        note = "modes plus the static correction" if sc.correction else "the retained modes only"
+        ds["sleeper_displacement"] = (("time", "sleeper_probe"), out["sleeper"], {"units": "m", "note": note,
+                                      "long_name": "sleeper displacement, downward"})
+        ds["ballast_acceleration"] = (("time", "sleeper_probe"), out["ballast_acc"], {"units": "m/s^2", "note": "the modes",
+                                      "long_name": "acceleration of the ballast mass under the sleeper, downward"})
+        ds["subgrade_force"] = (("time", "sleeper_probe"), out["subgrade_force"], {
+            "units": "N", "note": f"k_f y_b ({note}) + c_f y_b' (the modes)",
+            "long_name": "force on the subgrade under the sleeper, downward (compression)"})
+        ds["sleeper_position"] = (("time", "sleeper_probe"), out["sleeper_position"], {
+            "units": "m", "long_name": "line position of the sleeper nearest the probe (NaN: off the segment)"})
+        ds = ds.assign_coords(sleeper_probe=("sleeper_probe", np.array(sc.sleeper_probes), {"units": "m"}))
     if sc.subgrade_points:
         note = "modes plus the static correction" if sc.correction else "the retained modes only"
         ds["subgrade_deflection"] = (("time", "point"), out["subgrade_d"], {"units": "m", "note": note})

@@ -261,6 +261,9 @@ OUTPUT_KINDS = {
     "peak_rail_deflection": ("peak rail deflection", "mm", 1e3),
     "peak_subgrade_deflection": ("peak subgrade deflection", "mm", 1e3),
     "peak_subgrade_stress": ("peak subgrade stress", "kPa", 1e-3),
+    "peak_sleeper_displacement": ("peak sleeper displacement", "mm", 1e3),
+    "peak_ballast_acceleration": ("peak ballast acceleration", "m/s^2", 1.0),
+    "peak_subgrade_force": ("peak force on the subgrade", "kN", 1e-3),
     "sperling_w": ("Sperling W", "1", 1.0),
     "wk_rms": ("Wk-weighted rms car-body acceleration", "m/s^2", 1.0),
 }

@@ -58,13 +58,26 @@ def eigen(track) -> tuple[np.ndarray, np.ndarray]:
 
 def _solve_modes(track) -> dict:
     k, m = track.free_matrices
-    progress.stage(f"FE section: the lowest {track.modes or 'modes below ' + format(track.max_frequency, 'g') + ' Hz'}"
+    lam, vec = lowest_modes(k, m, track.factor.solve, track.modes, track.max_frequency, track.source, "FE section")
+    mesh = track.mesh
+    full = np.zeros((len(lam), mesh.ndof))
+    full[:, mesh.free] = vec.T
+    rail_w = full[:, mesh.nc::2]
+    sign = np.sign(rail_w[np.arange(len(lam)), np.argmax(np.abs(rail_w), axis=1)])
+    return {"omega": np.sqrt(np.maximum(lam, 0.0)), "vectors": full * sign[:, None]}  # largest rail w positive
+
+
+def lowest_modes(k, m, solve, modes: int | None, max_frequency: float | None, source: str, what: str):
+    """(omega^2 (N,), mass-normalised vectors (DOFs, N)) of K phi = omega^2 M phi: the lowest ``modes``, or all
+    below ``max_frequency`` (Hz), by shift-invert Lanczos about 0 (``solve`` applies K^-1), from a fixed start
+    vector (same input, same modes)."""
+    progress.stage(f"{what}: the lowest {modes or 'modes below ' + format(max_frequency, 'g') + ' Hz'}"
                    f" modes by shift-invert Lanczos ({k.shape[0]} DOFs; cached afterwards)")
     n = k.shape[0]
-    op = LinearOperator(k.shape, matvec=track.factor.solve, dtype=float)
-    v0 = np.random.default_rng(0).standard_normal(n)  # fixed start vector: same input, same modes
-    target = None if track.max_frequency is None else (2 * np.pi * track.max_frequency) ** 2
-    count = track.modes or min(n - 1, 40)
+    op = LinearOperator(k.shape, matvec=solve, dtype=float)
+    v0 = np.random.default_rng(0).standard_normal(n)
+    target = None if max_frequency is None else (2 * np.pi * max_frequency) ** 2
+    count = modes or min(n - 1, 40)
     while True:
         lam, vec = eigsh(k, k=count, M=m, sigma=0.0, which="LM", OPinv=op, v0=v0)
         if target is None or lam.max() > target or count == n - 1:
@@ -78,19 +91,13 @@ def _solve_modes(track) -> dict:
         keep = lam <= target
         if not keep.any() or keep.all():
             what = "no mode lies" if not keep.any() else f"all {n - 1} modes the mesh can give lie"
-            raise InputError(track.source, [Problem(
-                "track.max_frequency", f"{what} below {track.max_frequency} Hz "
+            raise InputError(source, [Problem(
+                "track.max_frequency", f"{what} below {max_frequency} Hz "
                 f"(lowest {np.sqrt(lam[0]) / (2 * np.pi):.3g} Hz)",
                 "raise max_frequency above the lowest frequency" if not keep.any()
                 else "lower max_frequency, give a smaller element_size, or give modes = N")])
         lam, vec = lam[keep], vec[:, keep]
-    vec = vec / np.sqrt(np.einsum("in,in->n", vec, m @ vec))
-    mesh = track.mesh
-    full = np.zeros((len(lam), mesh.ndof))
-    full[:, mesh.free] = vec.T
-    rail_w = full[:, mesh.nc::2]
-    sign = np.sign(rail_w[np.arange(len(lam)), np.argmax(np.abs(rail_w), axis=1)])
-    return {"omega": np.sqrt(np.maximum(lam, 0.0)), "vectors": full * sign[:, None]}  # largest rail w positive
+    return lam, vec / np.sqrt(np.einsum("in,in->n", vec, m @ vec))
 
 
 def rail_modes(track) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.tracks.fe import assembly, cache, mesh, reduction
+from runtime.tracks.rail import HermiteRail
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,7 @@ class Zone:
 
 
 @dataclass(frozen=True)
-class FETrack:
+class FETrack(HermiteRail):
     """An FE track-subgrade section (runtime/tracks/fe/__init__.py for the model)."""
 
     length: float  # m
@@ -138,48 +139,14 @@ class FETrack:
     def pad_damping_ratio(self) -> np.ndarray:
         return reduction.pad_damping_ratio(self)
 
-    def shapes(self, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Phi, dPhi/dx, d2Phi/dx2 of the rail at x (m), each (N, len(x)), zero outside the section."""
-        idx, n, dn, d2n = mesh.hermite(self.grid.rail_x, x)
-        w, t = self.rail_modes
-
-        def at(b):  # b: (4, P) shape-function values
-            return w[:, idx] * b[0] + t[:, idx] * b[1] + w[:, idx + 1] * b[2] + t[:, idx + 1] * b[3]
-        return at(n), at(dn), at(d2n)
-
     @cached_property
     def rail_residual(self) -> np.ndarray:
         """(2 n_rail, 2 n_rail): the static flexibility of the rail DOFs less that of the modes."""
         return reduction.rail_residual(self)
 
-    def residual(self, x, xi) -> np.ndarray:
-        """(len(x), len(xi)) m/N: rail deflection at x per unit load at xi not carried by the modes,
-        R = G - sum_n Phi_n Phi_n / omega_n^2, both sides by the rail's Hermite functions (zero off the
-        section): each point touches the four rail DOFs of its element."""
-        (ix, nx, _, _), (iq, nq, _, _) = (mesh.hermite(self.grid.rail_x, p) for p in (x, xi))
-        dofs = lambda idx: 2 * idx[:, None] + np.arange(4)  # noqa: E731
-        rows = np.einsum("ap,pac->pc", nx, self.rail_residual[dofs(ix)])  # (len(x), 2 n_rail)
-        return np.einsum("pqb,bq->pq", rows[:, dofs(iq)], nq)
-
     @property
-    def shortest_wavelength(self) -> float:
-        """m: two rail elements, the shortest wavelength the rail's mesh carries."""
-        return 2 * float(np.diff(self.grid.rail_x).min())
-
-    @property
-    def rail_nodes(self) -> np.ndarray:
-        """Beam nodes of the rail (m); the shapes are cubic Hermite between them (for compiled stepping)."""
+    def rail_x(self) -> np.ndarray:
         return self.grid.rail_x
-
-    @property
-    def rail_values(self) -> np.ndarray:
-        """(nodes, N) rail deflection of each mode at the nodes."""
-        return self.rail_modes[0].T
-
-    @property
-    def rail_slopes(self) -> np.ndarray:
-        """(nodes, N) rail slope of each mode at the nodes."""
-        return self.rail_modes[1].T
 
     def transfer_from(self, old, offset: float) -> np.ndarray:
         """(N, N_old) modal coordinates here of a field of ``old`` (an FE section starting ``offset`` m before this
