@@ -30,28 +30,40 @@ def main():
     summary = results.summary(ds)
     print(results.format_summary(summary))
     zones = sc.following.zones
-    fig, axes = plt.subplots(3, 1, figsize=(10, 8.5), layout="constrained", sharex=True)
     x = ds.wheel_position.values
     owner = [int(str(w).split(":")[0]) for w in ds.wheel.values]
+    leads = [owner.index(k) for k in range(ds.sizes["vehicle"])]
+    fig = plt.figure(figsize=(11, 9), layout="constrained")
+    grid = fig.add_gridspec(3, len(zones))
+    line = fig.add_subplot(grid[0, :])
     for k, vehicle in enumerate(ds.vehicle.values):
-        lead = owner.index(k)
-        axes[0].plot(x[:, lead], ds.carbody_acceleration.values[:, k], lw=0.5, label=str(vehicle))
-        axes[1].plot(x[:, lead], ds.wheel_load.values[:, lead] / 1e3, lw=0.5, label=f"{ds.wheel.values[lead]}")
-    for j, probe in enumerate(ds.probe.values):
-        axes[2].plot(x[:, 0], ds.rail_deflection.values[:, j] * 1e3, lw=0.7, label=f"probe at {probe:g} m")
-    for ax in axes:
-        for z in zones:
-            label = f"{z.layer}: E = {z.youngs_modulus:.3g} Pa, {z.start:g}-{z.end:g} m"
-            ax.axvspan(z.start, z.end, color="C3" if z.youngs_modulus < 1e9 else "C2", alpha=0.25, lw=0, label=label)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left")
-    after = sc.window.after
-    axes[0].set_title(f"{', '.join(str(v) for v in ds.vehicle.values)} at {sc.speed * 3.6:.0f} km/h on the following FE "
-                      f"line, {sc.irregularity.label}; the indices count from t = {after:.3g} s", fontsize=9)
-    axes[0].set_ylabel("car-body acceleration (m/s$^2$)")
-    axes[1].set_ylabel("leading wheel's load (kN)")
-    axes[2].set_ylabel("rail deflection (mm)")
-    axes[2].set_xlabel("line coordinate of the leading wheel (m)")
+        line.plot(x[:, leads[k]], ds.carbody_acceleration.values[:, k], lw=0.4, label=str(vehicle))
+    line.set(xlabel="line coordinate of the vehicle's leading wheel (m)", ylabel="car-body acceleration (m/s$^2$)")
+    line.set_title(f"{sc.speed * 3.6:.0f} km/h on the following FE line over {sc.irregularity.label}; the indices "
+                   f"count from t = {sc.window.after:.3g} s", fontsize=9)
+    for j, z in enumerate(zones):
+        colour = "C3" if z.youngs_modulus < 1e9 else "C2"
+        what = f"{z.layer}, E = {z.youngs_modulus:.3g} Pa, {z.start:g}-{z.end:g} m"
+        line.axvspan(z.start - 10, z.end + 10, color=colour, alpha=0.3, lw=0, label=f"{what} (band widened)")
+        near = slice(z.start - 40, z.end + 40)
+        load, rail = fig.add_subplot(grid[1, j]), fig.add_subplot(grid[2, j])
+        for k, w in enumerate(leads):
+            keep = (x[:, w] > near.start) & (x[:, w] < near.stop)
+            load.plot(x[keep, w], ds.wheel_load.values[keep, w] / 1e3, lw=0.7, label=str(ds.wheel.values[w]))
+        keep = (x[:, 0] > near.start) & (x[:, 0] < near.stop)
+        rail.plot(x[keep, 0], ds.rail_deflection.values[keep, j] * 1e3, lw=0.8, color="k",
+                  label=f"probe at {ds.probe.values[j]:g} m")
+        for ax in (load, rail):
+            ax.axvspan(z.start, z.end, color=colour, alpha=0.3, lw=0)
+            ax.set_xlim(near.start, near.stop)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="upper left")
+        load.set_title(what, fontsize=9)
+        load.set_ylabel("leading wheel's load (kN)")
+        rail.set_ylabel("rail deflection (mm)")
+        rail.set_xlabel("line coordinate of the wheel (m)")
+    line.grid(alpha=0.3)
+    line.legend(fontsize=7, loc="upper left", ncol=2)
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 

@@ -295,23 +295,27 @@ def _modes(args) -> int:
     from pathlib import Path
 
     from modelgen.checks import read_toml
-    from runtime.tracks import fe
+    from runtime.tracks import ballasted, fe
 
     c = Collector(args.scenario)
     data = read_toml(c, Path(args.scenario), "scenario")
     c.raise_if_any()
     table = data.get("track")
-    track = None
-    if isinstance(table, dict) and table.get("model") == "fe":
-        track = fe.from_table(table, c)
+    track, module = None, {"fe": fe, "ballasted": ballasted}.get(table.get("model") if isinstance(table, dict) else None)
+    if module is None:
+        c.add("track.model", "vtsgen modes needs an FE or a ballasted track",
+              'write [track] with model = "fe" or "ballasted" and its keys')
+    elif table.get("extent", "section") != "section":
+        c.add("track.extent", "vtsgen modes shows a section: a following track's segment depends on the train",
+              "run it on the scenario with extent left out and a length, or see the segment in simulate's results")
     else:
-        c.add("track.model", "vtsgen modes needs an FE track", 'write [track] with model = "fe" and its keys')
+        track = module.from_table(table, c)
     if args.count < 1:
         c.add("--count", f"must be at least 1, got {args.count}", "give the number of mode shapes to plot")
     c.raise_if_any()
-    print(fe.describe(track))
+    print(module.describe(track))
     if args.plot:
-        fe.plot_modes(track, args.plot, args.count)
+        module.plot_modes(track, args.plot, args.count)
         print(f"wrote {args.plot}")
     return 0
 

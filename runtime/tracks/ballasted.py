@@ -383,3 +383,67 @@ def segment(template: BallastedTrack, length: float) -> BallastedTrack:
     if template.max_frequency is not None:
         plain = dataclasses.replace(plain, modes=len(plain.omega), max_frequency=None)
     return plain
+
+
+# --- what ``vtsgen modes`` prints and draws ------------------------------------------------------------------
+
+TEST_LOAD = 1.0e5  # N on the track model (both rails)
+
+
+def describe(track: BallastedTrack) -> str:
+    """The track, each mode's frequency and damping, and the static rail deflection under TEST_LOAD at the quarter
+    points and at each zone's centre: the direct solve, the share the modes carry, the modes with the correction."""
+    omega, xi = track.omega, track.damping_ratio
+    lines = [f"ballasted track {track.length:g} m, {len(track.sleepers)} sleepers {track.sleeper_spacing:g} m apart, "
+             f"{track.ndof - 2} free DOFs, {len(omega)} modes up to {omega.max() / (2 * np.pi):.1f} Hz",
+             "   mode   f (Hz)   damping ratio"]
+    lines += [f"  {n:5d} {w / (2 * np.pi):8.2f}   {z:.4f}" for n, (w, z) in enumerate(zip(omega, xi), start=1)]
+    kn = TEST_LOAD / 1e3
+    lines.append(f"static rail deflection under {kn:g} kN on the track model (both rails: {kn / 2:g} kN per rail):")
+    lines.append("      x (m)   direct (mm)   modes alone (mm, share)   modes + static correction (mm)")
+    points = [*(np.array([0.25, 0.5, 0.75]) * track.length), *(0.5 * (z.start + z.end) for z in track.zones)]
+    n = 2 * len(track.rail_x)
+    for x in points:
+        H = rail_rows(track.rail_x, 0, n, [x]).toarray()
+        direct = TEST_LOAD * float((H @ track.flexibility[:n] @ H.T)[0, 0])
+        modal = TEST_LOAD * float(np.sum((track.shapes([x])[0][:, 0] / omega) ** 2))
+        corrected = modal + TEST_LOAD * float(track.residual([x], [x])[0, 0])
+        where = "" if x in points[:3] else "  (a zone's centre)"
+        lines.append(f"  {x:9.2f}   {direct * 1e3:11.4f}   {modal * 1e3:10.4f} ({100 * modal / direct:5.1f} %)"
+                     f"        {corrected * 1e3:12.4f}{where}")
+    lines.append("The simulation uses the modes with the static correction ([track] static_correction, default true).")
+    return "\n".join(lines)
+
+
+def plot_modes(track: BallastedTrack, path, count: int = 6) -> None:
+    """PNG of the first ``count`` modes: the rail deflection, and the sleepers' and the ballast masses'
+    displacements at their positions (mass-normalised, 1/sqrt(kg)), the zones shaded. Written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from modelgen.atomic import atomic_path
+
+    count = min(count, len(track.omega))
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
+    xs = np.linspace(0, track.length, 20 * len(track.rail_x))
+    phi = track.shapes(xs)[0]
+    s = np.arange(len(track.sleepers))
+    sleeper, ballast = track.support_shapes(s)
+    for n in range(count):
+        label = f"mode {n + 1}: {track.omega[n] / (2 * np.pi):.2f} Hz"
+        axes[0].plot(xs, phi[n], lw=0.9, label=label)
+        axes[1].plot(track.sleepers, sleeper[n], ".-", lw=0.6, ms=2)
+        axes[2].plot(track.sleepers, ballast[n], ".-", lw=0.6, ms=2)
+    for ax, what in zip(axes, ("rail", "sleepers", "ballast masses")):
+        ax.set_ylabel(f"{what} (1/sqrt(kg))", fontsize=8)
+        ax.grid(alpha=0.3)
+        for z in track.zones:
+            ax.axvspan(z.start, z.end, color="0.9", zorder=0)
+    axes[0].set_title("mode shapes of the ballasted track (downward +), zones shaded", fontsize=9)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("x (m)")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

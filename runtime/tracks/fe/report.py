@@ -12,8 +12,8 @@ TEST_LOAD = 1.0e5  # N on the track model, which is both rails: half of it per r
 
 
 def describe(track) -> str:
-    """The mesh, each mode's frequency and damping, and at the quarter points the static rail
-    deflection under TEST_LOAD: the full FE solution, the share the modes carry, and the modes with
+    """The mesh, each mode's frequency and damping, and at the quarter points and the zones' centres the static
+    rail deflection under TEST_LOAD: the full FE solution, the share the modes carry, and the modes with
     the static correction (equal to the full solution but for rounding)."""
     g = track.grid
     cached = track.cache_file.exists()
@@ -28,12 +28,14 @@ def describe(track) -> str:
     kn = TEST_LOAD / 1e3
     lines.append(f"static rail deflection under {kn:g} kN on the track model (both rails: {kn / 2:g} kN per rail):")
     lines.append("      x (m)   full FE (mm)   modes alone (mm, share)   modes + static correction (mm)")
-    for x in np.array([0.25, 0.5, 0.75]) * track.length:
+    quarters = list(np.array([0.25, 0.5, 0.75]) * track.length)
+    for x in quarters + [0.5 * (z.start + z.end) for z in track.zones]:
         direct = float(track.static_rail_deflection([x], [TEST_LOAD], [x])[0])
         modal = TEST_LOAD * float(np.sum((track.shapes([x])[0][:, 0] / omega) ** 2))
         corrected = modal + TEST_LOAD * float(track.residual([x], [x])[0, 0])
+        where = "" if x in quarters else "  (a zone's centre)"
         lines.append(f"  {x:9.2f}   {direct * 1e3:12.4f}   {modal * 1e3:10.4f} ({100 * modal / direct:5.1f} %)"
-                     f"        {corrected * 1e3:12.4f}")
+                     f"        {corrected * 1e3:12.4f}{where}")
     lines.append("The simulation uses the modes with the static correction ([track] static_correction, default true).")
     return "\n".join(lines)
 
