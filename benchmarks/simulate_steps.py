@@ -5,6 +5,8 @@ Reference scenario (examples/reference_train.toml): 8 four-axle vehicles (48 veh
 wheels), 350 km/h, dt = 1e-4 s, the whole train on the section. ``--track beam`` (default): its beam
 with 200 modes. ``--track fe``: the section of examples/embankment_soft_zone.toml (without its soft
 zone) lengthened to 300 m, 200 modes (solved and cached on first use, which takes a few minutes).
+``--track ballasted``: the compiled step on Zhai's ballasted track (examples/zhai_ballasted.toml, 300 m, 200
+modes) against the FE track's, nothing else.
 
 Printed: the dense baseline, the NumPy structured step and the compiled one in the default
 configuration (full formulation, static correction), then the compiled step in each combination of
@@ -13,7 +15,7 @@ step of the earlier versions), and the compiled step with Hertz contact against 
 compatibility step. Each is the best of 7 interleaved repeats, one BLAS thread for all, so
 the ratios measure the methods on this shared machine. Usage:
 
-    python benchmarks/simulate_steps.py [--track beam|fe] [--steps N]
+    python benchmarks/simulate_steps.py [--track beam|fe|ballasted] [--steps N]
 """
 
 from __future__ import annotations
@@ -40,7 +42,20 @@ def reference(track: str) -> scenario.Scenario:
         fe = tomllib.loads((EXAMPLES / "embankment_soft_zone.toml").read_text())["track"]
         fe = {k: v for k, v in fe.items() if k != "zones"} | {"length": 300.0}
         sc = scenario.from_dict(sc.data | {"track": fe, "solver": sc.data["solver"] | {"dt": 1e-4}}, sc.source, sc.base_dir)
+    if track == "ballasted":  # Zhai's track of examples/zhai_ballasted.toml, 300 m, 200 modes
+        zhai = tomllib.loads((EXAMPLES / "zhai_ballasted.toml").read_text())["track"]
+        zhai = {k: v for k, v in zhai.items() if k != "max_frequency"} | {"length": 300.0, "modes": 200}
+        sc = scenario.from_dict(sc.data | {"track": zhai}, sc.source, sc.base_dir)
     return sc
+
+
+def ballasted_against_fe(steps: int) -> None:
+    """The compiled default step on the ballasted track against the FE track, the same train and 200 modes each."""
+    with threadpool_limits(limits=1):
+        cost = timed({track: prepared(CompiledStepper, reference(track)) for track in ("fe", "ballasted")}, steps)
+    for track, t in cost.items():
+        print(f"  {track:9s} track, 200 modes: {t * 1e6:7.1f} us/step")
+    print(f"  the ballasted track's step costs {cost['ballasted'] / cost['fe']:.2f} x the FE track's")
 
 
 def timed(steppers: dict, steps: int, repeats: int = 7) -> dict:
@@ -64,9 +79,14 @@ def prepared(stepper_class, sc):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--track", choices=("beam", "fe"), default="beam")
+    parser.add_argument("--track", choices=("beam", "fe", "ballasted"), default="beam",
+                        help="ballasted: its compiled step against the FE track's, nothing else")
     parser.add_argument("--steps", type=int, default=400)
     args = parser.parse_args()
+    if args.track == "ballasted":
+        print("reference train, compiled default step (full formulation, static correction), one BLAS thread:")
+        ballasted_against_fe(10 * args.steps)
+        return
     sc = reference(args.track)
     coupling, _ = build(sc)
     print(f"reference train on the {args.track} track: {len(sc.modules)} vehicles, {coupling.nq} vehicle DOFs, "

@@ -2,8 +2,8 @@
 200 km/h over the same random profile on (1) the continuous beam whose foundation is Zhai's springs in series per
 sleeper, spread over the spacing, (2) Zhai's ballasted track itself (examples/zhai_ballasted.toml) and (3) the FE
 section of examples/embankment_soft_zone.toml. Prints the peak rail deflection at the middle of each section, the
-rms of the leading wheel's load about its mean inside the window and the frequency of its largest spectral peak
-above 20 Hz (the sleeper-passing frequency V / a where there are sleepers), and draws the wheel-load spectra.
+rms of the leading wheel's load about its mean inside the window and its spectral amplitude at the sleeper-passing
+frequency V / a, and draws the wheel loads and their spectra.
 Writes ballasted.png into ./example_output (--out DIR), or into docs/ with --docs. Usage: python
 examples/ballasted.py [--out DIR | --docs]
 """
@@ -49,15 +49,13 @@ def main():
         ds = simulate(data)
         inside = ds.in_window_wheel.values[:, 0] == 1
         P = ds.wheel_load.values[inside, 0]
-        t = ds.time.values[inside]
         fluctuation = P - P.mean()
         f = np.fft.rfftfreq(P.size, 1e-4)
         amplitude = 2 * np.abs(np.fft.rfft(fluctuation * np.hanning(P.size))) / np.hanning(P.size).sum()
-        above = f > 20.0
-        peak = f[above][np.argmax(amplitude[above])]
+        near = np.abs(f - passing) < 3.0
         print(f"{name}: peak rail deflection at {middle:g} m {ds.rail_deflection.max().item() * 1e3:.3f} mm, leading "
-              f"wheel's load rms about its mean {fluctuation.std() / 1e3:.2f} kN, largest peak above 20 Hz at "
-              f"{peak:.1f} Hz (V / a = {passing:.1f} Hz)")
+              f"wheel's load rms about its mean {fluctuation.std() / 1e3:.2f} kN, its amplitude at the sleeper-passing "
+              f"frequency {passing:.1f} Hz {amplitude[near].max() / 1e3:.3f} kN (largest within 3 Hz)")
         trace.plot(ds.wheel_position.values[inside, 0], P / 1e3, lw=0.6, label=name)
         spectra.semilogy(f[f < 400], amplitude[f < 400] / 1e3, lw=0.8, label=name)
     spectra.axvline(passing, color="k", lw=0.6, ls="--", label=f"sleeper passing V / a = {passing:.1f} Hz")

@@ -319,7 +319,8 @@ class Stepper:
                 if c.contact is not None:
                     rows["delta"].append(u[c.dynamic:])
         sizes = {"u": c.size, "acc": width, "vel": c.N * rates, "P": c.W, "z": c.W, "delta": c.W}
-        return u, v, a, {key: np.array(r).reshape(-1, sizes[key]) for key, r in rows.items()}, failed
+        count = len(rows["u"])
+        return u, v, a, {key: np.array(r, dtype=float).reshape(count, sizes[key]) for key, r in rows.items()}, failed
 
 
 class DenseStepper(Stepper):

@@ -19,7 +19,9 @@ and ``"track.<key>"``: for the beam every numeric key (length, bending_stiffness
 mass_per_length, foundation_stiffness, damping_ratio; ``modes`` is a whole number, not
 differentiable); for the FE track the modal damping (``damping_ratio``, or ``rayleigh[0]`` and
 ``rayleigh[1]``) exactly, and the material keys in :data:`FE_FINITE_DIFFERENCE` by central finite
-differences of runtime.simulate (a warning says so). With Hertz contact, ``contact.hertz_constant``
+differences of runtime.simulate (a warning says so); for the ballasted track its added ``damping_ratio``
+exactly and every other number (rail, pads, sleepers, ballast, subgrade, zones; the spacing places the
+sleepers and is not varied) by central finite differences likewise. With Hertz contact, ``contact.hertz_constant``
 (or ``contact.wheel_radius`` when G comes from it). The number of steps is held at the nominal
 scenario's (it matters for speed when [solver] duration is not given), and so are the window and the
 grid of the beam's residual table.
@@ -629,7 +631,10 @@ def _finite_difference(sc, p: Parameter, outputs: list[str]) -> np.ndarray:
     J = []
     for x in (p.value + h, p.value - h):
         data = copy.deepcopy(sc.data)
-        *path, last = p.name.split(".")[1:]
+        parts = p.name.split(".")[1:]
+        if parts[0].startswith("zones[") and data["track"]["model"] == "ballasted":  # a zone's key "subgrade.stiffness"
+            parts = [parts[0], ".".join(parts[1:])]
+        *path, last = parts
         node = data["track"]
         for part in path:
             key, _, index = part.partition("[")
@@ -695,7 +700,8 @@ def _parameter(c: Collector, sc, name: str) -> Parameter | None:
         return None
     if head == "track":
         keys = [k for k in BEAM_KEYS if not (sc.following is not None and k == "length")]
-        ad, fd = ({k: float(track[k]) for k in keys}, {}) if track["model"] == "beam" else _fe_parameters(track)
+        ad, fd = ({k: float(track[k]) for k in keys}, {}) if track["model"] == "beam" else \
+            _ballasted_parameters(track) if track["model"] == "ballasted" else _fe_parameters(track)
         if rest in ad or rest in fd:
             return Parameter(name, ad[rest], "track") if rest in ad else Parameter(name, fd[rest], "fd")
         valid = ", ".join("track." + k for k in [*ad, *fd])
@@ -706,6 +712,8 @@ def _parameter(c: Collector, sc, name: str) -> Parameter | None:
                   "a numerical choice, not a property of the track", f"use one of {valid}")
         elif track["model"] == "beam":
             c.add("--wrt", f"'{name}' is not a numeric key of the beam [track] table", f"use one of {valid}")
+        elif track["model"] == "ballasted":
+            c.add("--wrt", f"'{name}' is not a parameter of the ballasted track", f"use one of {valid}")
         else:
             c.add("--wrt", f"'{name}' is not a parameter of the FE track", f"use one of {valid} (the modal damping "
                   "by AD, the others by finite differences; the mesh and geometry keys are not differentiable)")
@@ -721,6 +729,19 @@ def _parameter(c: Collector, sc, name: str) -> Parameter | None:
         c.add("--wrt", f"'{rest}' is not a parameter of {head}", f"use one of: {', '.join(module.PARAMETERS)}")
         return None
     return Parameter(name, float(sc.parameters[k][module.PARAMETERS.index(rest)]), "vehicle")
+
+
+def _ballasted_parameters(track: dict) -> tuple[dict[str, float], dict[str, float]]:
+    """The ballasted [track] keys: the added modal damping ratio by AD, every other number (of the rail, the pads,
+    the sleepers, the ballast, the subgrade and the zones) by finite differences, with their values."""
+    from runtime.tracks.ballasted import TABLES, ZONE_KEYS
+
+    ad = {"damping_ratio": float(track.get("damping_ratio", 0.0))}
+    fd = {f"{name}.{key}": float(track[name][key]) for name, units in TABLES.items() for key in units
+          if key != "spacing"}
+    fd |= {f"zones[{i}].{key}": float(zone[key]) for i, zone in enumerate(track.get("zones", [])) for key in ZONE_KEYS
+           if key in zone}
+    return ad, fd
 
 
 def _fe_parameters(track: dict) -> tuple[dict[str, float], dict[str, float]]:

@@ -64,11 +64,13 @@ def independent_static(table, x_load, loads, x):
 
 
 @pytest.mark.parametrize("modes", [50, 500])
-@pytest.mark.parametrize("offset", [0.0, A / 2])
+@pytest.mark.parametrize("offset", [0.0, A / 2, A / 4])
 def test_a_standing_car_against_an_independent_static_solve(modes, offset, tmp_path, monkeypatch):
     """A wagon standing on the track (the static start at 1 km/h): the rail deflection under its wheels, over a
-    sleeper and between two, within 1 % of the independent static solve (found: 0.07 %), with 50 modes and
-    with 500 (the static correction makes the statics exact at any mode count)."""
+    sleeper, half-way between two (a rail node) and a quarter of the way (inside a rail element), within 1 % of the
+    independent static solve, with 50 modes and with 500 (the static correction makes the statics exact at any
+    mode count; found: 1.5e-6 at the nodes, 0.18 % inside an element, where the Hermite cubic leaves out the
+    element's own bending under the load)."""
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
     table = {**ZHAI, "length": 120.0, "modes": modes}
     data = {"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 1.0, "start": 0.0},
@@ -268,3 +270,75 @@ def test_bad_input(change, words):
             "solver": {"dt": 1e-4, "duration": 0.01}}
     with pytest.raises(InputError, match=words.replace("[", r"\[")):
         scenario.load(data)
+
+
+def test_sensitivities_to_every_numeric_key(tmp_path, monkeypatch):
+    """The added modal damping ratio and a vehicle parameter exactly, against central differences; a subgrade's
+    stiffness by the code's central differences (said so) against the test's Richardson-extrapolated ones."""
+    import warnings
+
+    from test_sensitivity import OUTPUTS, central_difference, check_against_differences, flat
+
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    track = {k: v for k, v in ZHAI.items()} | {"length": 24.0, "modes": 60, "damping_ratio": 0.1}
+    data = {"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 100.0, "start": 17.0}, "track": track,
+            "irregularity": {"kind": "harmonic", "amplitude": 0.0005, "wavelength": 4.0},
+            "solver": {"dt": 1e-4, "duration": 0.05}, "output": {"probes": [12.0], "window": [0.0, 24.0]}}
+    sc = scenario.load(data)
+    exact = ["track.damping_ratio", "two_axle_wagon.carbody.mass"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = runtime.sensitivity(sc, wrt=[*exact, "track.subgrade.stiffness"], of=OUTPUTS)
+    assert [str(w.message).split(":")[0] for w in caught] == ["track.subgrade.stiffness"]
+    check_against_differences(sc, result, exact, matters=3e-3)  # 0.05 s: the added damping matters little yet
+    k = ZHAI["subgrade"]["stiffness"]
+    fd = central_difference(sc, "track.subgrade.stiffness", k, 1e-3 * k)
+    given = flat(result, "gradient", "track.subgrade.stiffness")
+    significant = np.abs(flat(result, "elasticity", "track.subgrade.stiffness")) > 0.01
+    assert significant.any() and np.max(np.abs(given - fd)[significant] / np.abs(fd)[significant]) < 1e-4
+    with pytest.raises(InputError, match="not a parameter of the ballasted track.*track.ballast.mass"):
+        runtime.sensitivity(sc, wrt=["track.ballast.colour"], of=OUTPUTS)
+
+
+def test_a_zone_without_a_sleeper_is_refused():
+    with pytest.raises(InputError, match=r"track.zones\[0\]: spans 14.9-15.1 m, where no sleeper stands"):
+        scenario.load({"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 100.0, "start": 15.0},
+                       "track": {**ZHAI, "zones": [{"start": 14.9, "end": 15.1, "ballast.stiffness": 0.0}]},
+                       "solver": {"dt": 1e-4, "duration": 0.01}})
+
+
+def test_a_moving_force_against_the_full_model_integrated_directly():
+    """100 kN moving at 200 km/h over a 30 m track, from rest: the reduced model (the modes below 1 kHz with their
+    classical damping and the static correction, through the product's coupled step) against the discrete model
+    itself, its K, M and C integrated by average-acceleration Newmark with the force on the rail's Hermite DOFs
+    (no modes, the dampers as they are). The rail deflection at mid-span agrees to 2 % of its peak (found: 0.6 %)."""
+    from beams import moving_force
+
+    table = {k: v for k, v in ZHAI.items() if k != "modes"} | {"max_frequency": 1000.0}
+    track = track_of(table)
+    speed, dt, force, x0 = 200 / 3.6, 5e-5, 1e5, 5.0
+    steps = int(20.0 / speed / dt)
+    probe = track.sleepers[len(track.sleepers) // 2] + A / 2
+    _, reduced = moving_force(track, force, speed, x0, dt, steps, [probe])
+    K, M, C = (m[track.free][:, track.free].tocsc() for m in track.matrices)
+    a0, a1 = 4 / dt**2, 2 / dt
+    from scipy.sparse.linalg import splu
+
+    effective = splu((K + a0 * M + a1 * C).tocsc())
+    n = len(track.free)
+    u, v, a = np.zeros(n), np.zeros(n), np.zeros(n)
+
+    def load(t):
+        return (rail_rows(track.rail_x, 0, track.ndof, [x0 + speed * t]).toarray()[0] * force)[track.free]
+
+    H = rail_rows(track.rail_x, 0, track.ndof, [probe]).toarray()[0][track.free]
+    a = splu(M).solve(load(0.0))  # from rest: the force applied as a step, as the reduced run does
+    direct = [H @ u]
+    for i in range(1, steps + 1):
+        u_new = effective.solve(load(i * dt) + M @ (a0 * u + 4 / dt * v + a) + C @ (a1 * u + v))
+        a_new = a0 * (u_new - u) - 4 / dt * v - a
+        v = v + dt / 2 * (a + a_new)
+        u, a = u_new, a_new
+        direct.append(H @ u)
+    direct = np.array(direct)
+    assert np.abs(reduced[:, 0] - direct).max() < 0.02 * np.abs(direct).max()

@@ -339,7 +339,15 @@ def from_table(table: dict, c, path: str = "track", following: bool = False) -> 
 
 
 def sized(c, track: BallastedTrack, path: str = "track") -> BallastedTrack | None:
-    """The track, or None with a problem when it has no more free DOFs than the modes asked for."""
+    """The track, or None with a problem when it has no more free DOFs than the modes asked for, or a zone that
+    holds no sleeper."""
+    for i, z in enumerate(track.zones):
+        if not np.any((track.sleepers >= z.start - 1e-9) & (track.sleepers <= z.end + 1e-9)):
+            near = track.sleepers[np.argmin(np.abs(track.sleepers - 0.5 * (z.start + z.end)))]
+            c.add(f"{path}.zones[{i}]", f"spans {z.start:g}-{z.end:g} m, where no sleeper stands (the nearest is at "
+                  f"{near:g} m; they are {track.sleeper_spacing:g} m apart, centred on the section)",
+                  "widen the zone or move it onto a sleeper")
+            return None
     free = track.ndof - 2
     if track.modes is not None and track.modes >= free:
         c.add(f"{path}.modes", f"asks for {track.modes} modes but the track has {free} free degrees of freedom",
