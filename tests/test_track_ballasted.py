@@ -342,3 +342,20 @@ def test_a_moving_force_against_the_full_model_integrated_directly():
         direct.append(H @ u)
     direct = np.array(direct)
     assert np.abs(reduced[:, 0] - direct).max() < 0.02 * np.abs(direct).max()
+
+
+@pytest.mark.parametrize("contact, formulation", [("compatibility", "paper"), ("compatibility", "full"), ("hertz", "full")])
+def test_the_compiled_step_equals_the_dense_baseline(contact, formulation, tmp_path, monkeypatch):
+    """Both formulations and Hertz contact on the ballasted track: the compiled step against the naive dense one."""
+    from runtime.coupling import DenseStepper
+
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    data = {"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 150.0, "start": 20.0},
+            "track": {**ZHAI, "modes": 40}, "irregularity": {"kind": "harmonic", "amplitude": 0.0005, "wavelength": 3.0},
+            "contact": {"model": contact}, "solver": {"dt": 5e-5, "duration": 0.01} | (
+                {"formulation": formulation} if contact == "compatibility" else {}),
+            "output": {"probes": [15.0], "sleeper_probes": [15.0]}}
+    compiled, dense = runtime.simulate(data), runtime.simulate(data, stepper=DenseStepper)
+    for name in ("displacement", "modal_coordinate", "wheel_load", "rail_deflection", "subgrade_force"):
+        scale = np.abs(dense[name].values).max()
+        assert scale > 0 and np.abs(compiled[name].values - dense[name].values).max() < 1e-9 * scale, name
