@@ -13,6 +13,7 @@ import contextlib
 import contextvars
 import os
 import re
+import stat
 import tempfile
 from pathlib import Path
 
@@ -29,9 +30,12 @@ def atomic_path(path: str | Path):
     remove_stale(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.pid{os.getpid()}.", suffix=path.suffix)
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; give it the usual permissions
+    if path.is_file():  # a file replaced keeps its permissions
+        os.chmod(tmp, stat.S_IMODE(os.stat(path).st_mode))
+    else:  # mkstemp makes it private; give it the usual permissions
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
     keep = False
     try:
         yield Path(tmp)
@@ -61,10 +65,44 @@ def transaction():
                 os.unlink(tmp)
         raise
     else:
-        for tmp, path in pending:
-            os.replace(tmp, path)
+        commit(pending)
     finally:
         _pending.reset(token)
+
+
+def commit(pending: list[tuple[Path, Path]]) -> None:
+    """Rename every temporary file onto its target, all or nothing: every target is checked first, each old file
+    is kept under a second name (a hard link) until all renames have succeeded, and put back if one fails."""
+    try:
+        for _, path in pending:
+            if path.is_dir():
+                raise IsADirectoryError(f"{path} is a folder")
+        done = []  # (target, its old file's second name, or None for a new target)
+        try:
+            for tmp, path in pending:
+                backup = None
+                if path.is_file():
+                    backup = path.with_name(f".{path.name}.pid{os.getpid()}.backup")
+                    with contextlib.suppress(FileNotFoundError):
+                        backup.unlink()
+                    os.link(path, backup)
+                os.replace(tmp, path)
+                done.append((path, backup))
+        except BaseException:
+            for path, backup in done:
+                if backup is None:
+                    path.unlink()
+                else:
+                    os.replace(backup, path)
+            raise
+        for _, backup in done:
+            if backup is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    backup.unlink()
+    finally:
+        for tmp, _ in pending:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
 
 
 @contextlib.contextmanager

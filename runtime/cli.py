@@ -19,7 +19,7 @@ import numpy as np
 
 from modelgen import progress, version
 from modelgen.atomic import check_target, immediate, transaction
-from modelgen.errors import Collector, InputError, SimulationError
+from modelgen.errors import Collector, InputError, Problem, SimulationError
 
 # the output options of each command: (option, attribute, a folder)
 TARGETS = {"simulate": (("--out", "out", False), ("--summary", "summary", False), ("--plot", "plot", True)),
@@ -31,13 +31,65 @@ TARGETS = {"simulate": (("--out", "out", False), ("--summary", "summary", False)
 
 
 def _check_targets(args) -> None:
-    """Every output path of the command can be written (exit 2 before any work otherwise)."""
+    """Every output path of the command can be written, none is one of the command's input files (the scenario,
+    its topology and profile files) or another output (compared as resolved paths): exit 2 before any work
+    otherwise."""
     c = Collector(f"vtsgen {args.command}")
+    outputs = []
     for option, attribute, folder in TARGETS.get(args.command, ()):
         value = getattr(args, attribute, None)
         if isinstance(value, str):
             check_target(c, option, value, folder=folder)
+            outputs.append((option, Path(value)))
+    inputs = _inputs(args)
+    for i, (option, path) in enumerate(outputs):
+        for what, source in inputs:
+            if _same(path, source):
+                c.add(option, f"{path} is {what}, an input of the command", "give the output another name")
+        for other, earlier in outputs[:i]:
+            if _same(path, earlier):
+                c.add(option, f"{path} is also the {other} output", f"give {option} and {other} different paths")
     c.raise_if_any()
+
+
+def _inputs(args) -> list[tuple[str, Path]]:
+    """The files a command reads: the scenario and what it names (topology files, a profile), or the topology files."""
+    found = []
+    for name, what in (("scenario", "the scenario"), ("file", "a topology file")):
+        value = getattr(args, name, None)
+        for item in value if isinstance(value, list) else [value]:
+            if isinstance(item, str) and Path(item).is_file():
+                found.append((what, Path(item)))
+    scenario = getattr(args, "scenario", None)
+    if isinstance(scenario, str) and Path(scenario).is_file():
+        import tomllib
+
+        try:
+            data = tomllib.loads(Path(scenario).read_text(encoding="utf-8"))
+        except (OSError, ValueError, UnicodeDecodeError):
+            return found  # reported by the command itself
+        base = Path(scenario).parent
+        vehicles = data.get("train", {}).get("vehicles", []) if isinstance(data.get("train"), dict) else []
+        for spec in vehicles if isinstance(vehicles, list) else []:
+            if isinstance(spec, str) and (base / spec).is_file():
+                found.append(("a topology file of the scenario", base / spec))
+        profile = data.get("irregularity", {}).get("file") if isinstance(data.get("irregularity"), dict) else None
+        if isinstance(profile, str) and (base / profile).is_file():
+            found.append(("the scenario's profile file", base / profile))
+    return found
+
+
+def _same(a: Path, b: Path) -> bool:
+    """Whether two paths name one file: the same file on disk, or the same resolved path (case folded where the
+    file system folds it)."""
+    import os
+
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return os.path.normcase(str(a.resolve())) == os.path.normcase(str(b.resolve()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -125,6 +177,17 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationError as exc:  # a run that could not go on; nothing was written
         print(f"vtsgen {args.command}: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C: every temporary file is gone, every target as it was
+        print(f"vtsgen {args.command}: interrupted; no output was changed", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        import errno
+
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            raise
+        print(f"vtsgen {args.command}: no space left writing {exc.filename or 'an output'} ({exc.strerror}); no "
+              "output was changed", file=sys.stderr)
+        return 1
 
 
 def _derive(args) -> int:
@@ -179,6 +242,8 @@ def _simulate(args) -> int:
     sc = scenario.load(args.scenario)
     for warning in sc.irregularity.warnings:
         print(f"warning: {warning}", file=sys.stderr)
+    _check_room(sc.record_bytes, Path(args.out).parent if args.out else Path(tempfile.gettempdir()),
+                "--out" if args.out else "the scratch file (no --out)")
     with tempfile.TemporaryDirectory(prefix="vtsgen-") as scratch:
         if args.out is None:  # stream to a scratch file all the same: memory stays bounded however long the run
             with immediate():
@@ -194,6 +259,24 @@ def _simulate(args) -> int:
     if not args.quiet:
         print(results.format_summary(peaks))
     return 0
+
+
+def _check_room(size: int, folder: Path, what: str) -> None:
+    """Refuse, before any work, a run whose records cannot be written where they go: more than the free space
+    there, or than the process may write into one file (``ulimit -f``)."""
+    import resource
+    import shutil
+
+    folder = next((p for p in (folder, *folder.parents) if p.exists()), Path("."))
+    room, why = shutil.disk_usage(folder).free, f"free at {folder}"
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    if limit != resource.RLIM_INFINITY and limit < room:
+        room, why = limit, "the largest file this process may write (ulimit -f)"
+    if 1.05 * size > room:
+        raise InputError("vtsgen simulate", [Problem(what, f"the run records about {size / 2**20:.4g} MiB, and "
+                                                     f"{room / 2**20:.4g} MiB is {why}",
+                                                     "keep fewer samples ([output] every), a shorter run, or "
+                                                     "write somewhere with room")])
 
 
 def _irregularity(args) -> int:

@@ -75,6 +75,13 @@ class Scenario:
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
 
+    @property
+    def record_bytes(self) -> int:
+        """About the size of the run's records (the time series of the results file), bytes."""
+        columns = (len(self.train.dofs) + len(self.track.omega) + len(self.probes) + 5 * len(self.train.wheels)
+                   + 2 * len(self.modules) + 3 * len(self.sleeper_probes) + 2 * len(self.subgrade_points))
+        return 8 * (self.steps // self.every + 1) * columns
+
     @cached_property
     def train(self):
         """The cars placed nose to tail, their matrices stacked (runtime.train.Train)."""
@@ -170,7 +177,7 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
     check_covers(irregularity, float(x0.min()), float(x0.max()) + speed * duration, c, "irregularity")
     steps = int(round(duration / dt)) if duration / dt < 2 * MAX_STEPS else 2 * MAX_STEPS
     size = 8 * (steps // every + 1) * (sum(len(m.DOFS) for m in modules) + len(track.omega) + len(probes)
-                                       + 4 * len(x0) + 2 * len(modules))
+                                       + 5 * len(x0) + 2 * len(modules) + 3 * len(sleepers) + 2 * len(subgrade))
     if steps > MAX_STEPS:
         c.add("solver.duration", f"asks for {steps:.3g} steps of {dt:g} s, more than {MAX_STEPS:.0e}",
               "give a larger dt or a shorter duration")

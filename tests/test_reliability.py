@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from modelgen.errors import InputError
@@ -297,3 +298,107 @@ def test_a_truncated_case_file_runs_again_and_a_finished_one_does_not(tmp_path, 
     file.write_bytes(file.read_bytes()[:1000])
     assert sweep.finished_row(out, cases[0]) is None and not file.exists()
     assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out)) == first
+
+
+# --- outputs that would clobber inputs, all-or-nothing renames, permissions, full disks, Ctrl-C ----------------
+
+def test_no_output_is_an_input_or_another_output(tmp_path):
+    """Each refused with exit 2 before any work, every file as it was: the scenario as --out, a topology as
+    --summary, the profile as --csv, the scenario as --json, one file for two outputs, a symlink to the scenario."""
+    from runtime import irregularity
+
+    wagon = tmp_path / "wagon.toml"
+    wagon.write_text((ROOT / "modelgen/vehicles/two_axle_wagon.toml").read_text().replace('"two_axle_wagon"', '"wagon"'))
+    irregularity.write_csv(irregularity.HarmonicIrregularity(0.001, 9.0), np.arange(-60.0, 400.0, 0.25),
+                           tmp_path / "ok.csv")
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text(short(EXAMPLE.replace('vehicles = ["china_star_power_car", "double_deck_coach"]',
+                                                   'vehicles = ["wagon.toml"]').replace(
+        'kind = "harmonic"\namplitude = 0.002\nwavelength = 20.0\nphase = 0.0', 'kind = "file"\nfile = "ok.csv"')))
+    (tmp_path / "link.toml").symlink_to(scenario_file)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    cases = [(["simulate", scenario_file, "--out", scenario_file], "--out", "the scenario"),
+             (["simulate", scenario_file, "--summary", wagon], "--summary", "a topology file of the scenario"),
+             (["irregularity", scenario_file, "--csv", tmp_path / "ok.csv"], "--csv", "the scenario's profile file"),
+             (["sensitivity", scenario_file, "--wrt", "track.damping_ratio", "--of", "carbody_acceleration_rms",
+               "--json", scenario_file], "--json", "the scenario"),
+             (["simulate", scenario_file, "--out", tmp_path / "same.nc", "--summary", tmp_path / "same.nc"], "--summary",
+              "also the --out output"),
+             (["simulate", scenario_file, "--out", tmp_path / "link.toml"], "--out", "the scenario"),
+             (["simulate", scenario_file, "--out", tmp_path / "." / "s.toml"], "--out", "the scenario")]
+    for args, option, words in cases:
+        run = vtsgen(*args)
+        refused(run, option, words)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+
+
+def test_renames_are_all_or_nothing(tmp_path):
+    """A target that turns out to be a folder when the command's files move into place: no target changes and no
+    temporary file stays."""
+    from modelgen.atomic import atomic_path, transaction
+
+    keep, blocked = tmp_path / "keep.nc", tmp_path / "d.json"
+    keep.write_text("old")
+    with pytest.raises(IsADirectoryError):
+        with transaction():
+            with atomic_path(keep) as tmp:
+                tmp.write_text("new")
+            with atomic_path(blocked) as tmp:
+                tmp.write_text("{}")
+            blocked.mkdir()  # a folder appears where the summary goes
+    assert keep.read_text() == "old" and blocked.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.json", "keep.nc"]
+
+
+def test_a_replaced_output_keeps_its_permissions(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(short())
+    out = tmp_path / "summary.json"
+    out.write_text("old")
+    out.chmod(0o600)
+    assert vtsgen("simulate", path, "--summary", out, "--quiet").returncode == 0
+    assert (out.stat().st_mode & 0o777) == 0o600 and out.read_text() != "old"
+
+
+def test_no_room_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+    """A run whose records exceed what may be written (here ulimit -f) is refused before any work; a write that
+    finds the disk full ends with one line, exit 1, and no temporary file."""
+    import errno
+    import resource
+
+    path = tmp_path / "s.toml"
+    path.write_text(short())
+    out = tmp_path / "r.nc"
+    run = subprocess.run([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out), "--quiet"],
+                         capture_output=True, text=True,
+                         preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000)))
+    assert run.returncode == 2 and "ulimit -f" in run.stderr and "Traceback" not in run.stderr, run.stderr
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+    from runtime import results
+
+    def full(data, target):
+        raise OSError(errno.ENOSPC, "No space left on device", str(target))
+
+    monkeypatch.setattr(results, "write_json", full)
+    run = vtsgen("simulate", path, "--out", out, "--summary", tmp_path / "s.json", "--quiet")
+    assert run.returncode == 1 and run.stderr.strip().count("\n") == 0, run.stderr
+    assert "no space left writing" in run.stderr and "s.json" in run.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+def test_ctrl_c_is_one_line_exit_130_and_nothing_left(tmp_path):
+    path = tmp_path / "long.toml"
+    path.write_text(EXAMPLE.replace("dt = 2e-4", "dt = 2e-4\nduration = 60.0").replace("length = 200.0",
+                                                                                        "length = 6000.0"))
+    out = tmp_path / "r.nc"
+    out.write_text("old")
+    run = subprocess.Popen([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out), "--quiet"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    start = time.time()
+    while not list(tmp_path.glob(".r.nc.*")) and time.time() - start < 120:
+        time.sleep(0.1)
+    time.sleep(0.5)
+    run.send_signal(signal.SIGINT)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 130 and err.strip() == "vtsgen simulate: interrupted; no output was changed", err
+    assert out.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["long.toml", "r.nc"]
