@@ -89,6 +89,24 @@ def number(c, table: dict, path: str, key: str, unit: str, *, positive: bool = F
     return float(value)
 
 
+# The magnitudes a vehicle or a track can have, by unit: a value outside is a slip (a unit, an exponent), and it
+# would otherwise surface as a time step of 1e-150 s or a state that overflows. Generous on both sides.
+PLAUSIBLE = {"kg": (1e-3, 1e7), "kg m^2": (1e-3, 1e10), "N/m": (1.0, 1e12), "N s/m": (0.0, 1e10),
+             "kg/m": (1.0, 1e6), "N m^2": (1e3, 1e13), "N/m^2": (0.0, 1e12)}
+
+
+def plausible(c, where: str, value, unit: str) -> float | None:
+    """``value`` when its magnitude is plausible for ``unit`` (PLAUSIBLE), else a problem with the range, and None."""
+    if value is None or unit not in PLAUSIBLE:
+        return value
+    low, high = PLAUSIBLE[unit]
+    if not (low <= value <= high or value == 0.0):  # zero where number() allowed it: an absent element, not a slip
+        c.add(where, f"is {value:g} {unit}, outside the plausible range {low:g} to {high:g} {unit}",
+              f"check the value and its unit (SI: {unit})")
+        return None
+    return value
+
+
 def whole(c, table: dict, path: str, key: str, *, minimum: int, maximum: int, fix: str, default=None):
     """A whole number minimum <= value <= maximum from ``table[key]`` (``default`` when absent)."""
     if key not in table:

@@ -28,7 +28,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from modelgen.checks import join, known_keys, number, read_toml
+from modelgen.checks import join, known_keys, number, plausible, read_toml
 from modelgen.errors import Collector
 
 NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]{0,62}$")
@@ -150,7 +150,8 @@ def _keys(c: Collector, table, path: str, allowed: dict[str, bool]) -> bool:
 
 def _number(c: Collector, table: dict, path: str, key: str, unit: str, *, sign: str | None, default=None):
     """A finite number; ``sign`` is "positive", "nonnegative" or None."""
-    value = number(c, table, path, key, unit, positive=sign is not None, allow_zero=sign == "nonnegative")
+    value = plausible(c, join(path, key), number(c, table, path, key, unit, positive=sign is not None,
+                                                 allow_zero=sign == "nonnegative"), unit)
     return default if value is None else value
 
 
@@ -165,6 +166,7 @@ def _suspension(c: Collector, table: dict, path: str, key: str) -> Suspension | 
 
 
 MAX_PARTS = {"carbodies": 32, "bogies": 64, "wheelsets": 64}  # per vehicle (wheelsets: per bogie or at the top)
+MAX_WHEELSETS = 64  # per vehicle, in all its bogies
 
 
 def _array(c: Collector, table: dict, path: str, key: str) -> list:
@@ -206,6 +208,11 @@ def _check(data: dict, c: Collector, source: str) -> Topology | None:
     if "bogies" not in data and "wheelsets" not in data:
         c.add("bogies", "the vehicle has no running gear", "add [[bogies]] with wheelsets, or [[wheelsets]] for a vehicle without bogies")
 
+    total = sum(len(b.wheelsets) for b in bogies if b is not None) + len(wheelsets)
+    if total > MAX_WHEELSETS:
+        c.add("bogies", f"the vehicle has {total} wheelsets, more than one vehicle can ({MAX_WHEELSETS}; the "
+              "derivation's cost grows with the cube of the DOFs: 256 wheelsets take about half a minute)",
+              "model a long train as several vehicles in the scenario's [train] vehicles")
     if c.problems:
         return None
     if length is not None and front is None:

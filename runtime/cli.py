@@ -52,16 +52,23 @@ def _check_targets(args) -> None:
     c.raise_if_any()
 
 
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:  # a name too long, say: the command itself reports it
+        return False
+
+
 def _inputs(args) -> list[tuple[str, Path]]:
     """The files a command reads: the scenario and what it names (topology files, a profile), or the topology files."""
     found = []
     for name, what in (("scenario", "the scenario"), ("file", "a topology file")):
         value = getattr(args, name, None)
         for item in value if isinstance(value, list) else [value]:
-            if isinstance(item, str) and Path(item).is_file():
+            if isinstance(item, str) and _is_file(Path(item)):
                 found.append((what, Path(item)))
     scenario = getattr(args, "scenario", None)
-    if isinstance(scenario, str) and Path(scenario).is_file():
+    if isinstance(scenario, str) and _is_file(Path(scenario)):
         import tomllib
 
         try:
@@ -71,10 +78,10 @@ def _inputs(args) -> list[tuple[str, Path]]:
         base = Path(scenario).parent
         vehicles = data.get("train", {}).get("vehicles", []) if isinstance(data.get("train"), dict) else []
         for spec in vehicles if isinstance(vehicles, list) else []:
-            if isinstance(spec, str) and (base / spec).is_file():
+            if isinstance(spec, str) and _is_file(base / spec):
                 found.append(("a topology file of the scenario", base / spec))
         profile = data.get("irregularity", {}).get("file") if isinstance(data.get("irregularity"), dict) else None
-        if isinstance(profile, str) and (base / profile).is_file():
+        if isinstance(profile, str) and _is_file(base / profile):
             found.append(("the scenario's profile file", base / profile))
     return found
 
@@ -244,6 +251,10 @@ def _simulate(args) -> int:
         print(f"warning: {warning}", file=sys.stderr)
     _check_room(sc.record_bytes, Path(args.out).parent if args.out else Path(tempfile.gettempdir()),
                 "--out" if args.out else "the scratch file (no --out)")
+    seconds = sc.steps * sc.step_seconds
+    if seconds > 60 and not args.quiet:  # a long run says up front what it will take
+        print(f"vtsgen simulate: about {sc.steps:.3g} steps x {sc.step_seconds * 1e6:.3g} us = {seconds / 60:.3g} min "
+              f"(an estimate for this kind of machine); records about {sc.record_bytes / 2**30:.3g} GiB", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="vtsgen-") as scratch:
         if args.out is None:  # stream to a scratch file all the same: memory stays bounded however long the run
             with immediate():

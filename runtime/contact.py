@@ -60,6 +60,9 @@ class Hertz:
         return 0.8 * np.maximum(delta, 0.0) ** 2.5 / self.constant**1.5
 
 
+RADII = (0.1, 1.0)  # m: the wheel radii a scenario may give
+
+
 def from_table(table, c, path: str = "contact") -> Hertz | None:
     """Check a scenario's ``[contact]`` table; None for the compatibility model (the default) or on a problem."""
     from modelgen.checks import known_keys, number
@@ -79,6 +82,10 @@ def from_table(table, c, path: str = "contact") -> Hertz | None:
     constant = number(c, table, path, "hertz_constant", "m/N^(2/3)", positive=True,
                       default=None if radius is None else zhai_constant(radius))
     if model == "compatibility" or radius is None or constant is None:  # the wheel's keys may stay: one switch
+        return None
+    if "hertz_constant" not in table and not RADII[0] <= radius <= RADII[1]:  # G comes from the radius: name it
+        c.add(f"{path}.wheel_radius", f"{radius:g} m is not the rolling radius of a railway wheel",
+              f"give it in m, from {RADII[0]:g} to {RADII[1]:g} (0.43 for a new high-speed wheel)")
         return None
     if not 1e-12 < constant < 1e-4:
         c.add(f"{path}.hertz_constant", f"{constant:g} m/N^(2/3) is not a Hertz constant of a wheel on a rail",

@@ -27,6 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+RIDE_SAMPLING = 200.0  # Hz: the coarsest records the ride indices are taken from (coarser: not counted). Wk's band-limiting low pass is
+# at f2 = 100 Hz, Sperling's band ends at 40 Hz; on examples/line_beam.toml (13 s) W and a_w at 200 Hz agree with
+# those of every step (5 kHz) to 0.07 % and 0.01 %, at 100 Hz to 0.15 % and 0.03 % (docs/validation.md sec. 5).
+
 # --- car-body acceleration at a point -------------------------------------------------------------
 
 

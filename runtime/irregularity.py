@@ -402,18 +402,31 @@ def from_table(table: dict, c, path: str = "irregularity", base_dir: Path = Path
     if kind == "none":
         return NoIrregularity()
     if kind == "harmonic":
-        values = (number(c, table, path, "amplitude", "m", positive=True, allow_zero=True),
+        values = (_height(c, table, path, "amplitude"),
                   number(c, table, path, "wavelength", "m", positive=True),
                   number(c, table, path, "phase", "rad", default=0.0))
         return None if None in values else HarmonicIrregularity(*values)
     if kind == "dip":
-        values = (number(c, table, path, "depth", "m", positive=True),
+        values = (_height(c, table, path, "depth", allow_zero=False),
                   number(c, table, path, "length", "m", positive=True),
                   number(c, table, path, "position", "m"))
         return None if None in values else DipIrregularity(*values)
     if kind == "psd":
         return _psd(table, c, path)
     return _file(table, c, path, Path(base_dir))
+
+
+MAX_HEIGHT = 0.1  # m: an irregularity's amplitude or depth at most
+
+
+def _height(c, table, path, key, allow_zero=True):
+    """An amplitude or a depth (m), from 0 to MAX_HEIGHT."""
+    value = number(c, table, path, key, "m", positive=True, allow_zero=allow_zero)
+    if value is not None and value > MAX_HEIGHT:
+        c.add(join(path, key), f"is {value:g} m, more than a rail's irregularity can be ({MAX_HEIGHT:g} m)",
+              "give it in m (an irregularity of a few mm is 0.002 to 0.005)")
+        return None
+    return value
 
 
 def _psd(table, c, path):
@@ -516,6 +529,7 @@ def _read_profile(c, file: Path, where: str):
     text = read_text(c, file, "profile CSV", where)
     if text is None:
         return None
+    text = text.removeprefix("\ufeff")  # the byte-order mark spreadsheets write
     lines = [(n, row) for n, row in enumerate(csv.reader(text.splitlines()), start=1)
              if row and "".join(row).strip() and not row[0].lstrip().startswith("#")]
     header = [h.strip().lower() for h in lines[0][1]] if lines else []

@@ -25,61 +25,103 @@ def write_json(data, path: str | Path) -> None:
 BLOCK_ROWS = 1 << 16  # time samples read at once by summary (a file opened lazily stays on disk)
 
 
+class Peaks:
+    """The extremes of a run, block by block of its samples: per vehicle, wheel, probe, subgrade point and
+    sleeper over the window (runtime/window.py), and per wheel the samples in tension (compatibility) or off the
+    rail (Hertz contact), inside the window and outside it, with the first of each. runtime.simulate runs one
+    over every step (``every_step``, whatever [output] every keeps); summary() reads it, or runs one over the
+    records of a Dataset that has none."""
+
+    def __init__(self, ds: xr.Dataset):
+        self.points = json.loads(ds.attrs["carbody_points"])
+        self.hertz = "contact_compression" in ds
+        nv, nw, n_points = ds.sizes["vehicle"], ds.sizes["wheel"], len(self.points)
+        self.peak = {"acc": np.full(nv, -np.inf), "point": np.full((nv, n_points), -np.inf),
+                     "unloading": np.full(nw, -np.inf), "rail": np.full(ds.sizes["probe"], -np.inf)}
+        if "subgrade_deflection" in ds:
+            self.peak["subgrade_d"], self.peak["subgrade_s"] = (np.full(ds.sizes["point"], -np.inf) for _ in range(2))
+        if "sleeper_displacement" in ds:
+            self.peak["sleeper"], self.peak["ballast"], self.peak["force"] = (
+                np.full(ds.sizes["sleeper_probe"], -np.inf) for _ in range(3))
+        self.lost = {"inside": np.zeros(nw, dtype=np.int64), "outside": np.zeros(nw, dtype=np.int64)}
+        self.onset = {}  # wheel index: (time, position, inside the window)
+        self.x0, self.speed = ds.wheel_start_position.values, float(ds.attrs["speed"])
+
+    def update(self, b: xr.Dataset) -> None:
+        from runtime import indices
+
+        def masked_max(values, mask):
+            return np.where(mask, values, -np.inf).max(axis=0) if len(values) else -np.inf
+
+        peak = self.peak
+        in_vehicle, in_wheel = b.in_window_vehicle.values == 1, b.in_window_wheel.values == 1
+        in_probe = b.in_window_probe.values[:, None] == 1
+        acc, pitch = b.carbody_acceleration.values, b.carbody_pitch_acceleration.values
+        peak["acc"] = np.maximum(peak["acc"], masked_max(np.abs(acc), in_vehicle))
+        for j, offset in enumerate(self.points):
+            a_p = np.abs(indices.carbody_point_acceleration(acc, pitch, offset))
+            peak["point"][:, j] = np.maximum(peak["point"][:, j], masked_max(a_p, in_vehicle))
+        peak["unloading"] = np.maximum(peak["unloading"], masked_max(b.wheel_unloading_rate.values, in_wheel))
+        peak["rail"] = np.maximum(peak["rail"], masked_max(b.rail_deflection.values, in_probe))
+        for key, name, signed in (("sleeper", "sleeper_displacement", True), ("ballast", "ballast_acceleration", False),
+                                  ("force", "subgrade_force", True), ("subgrade_d", "subgrade_deflection", True),
+                                  ("subgrade_s", "subgrade_stress", True)):
+            if key in peak:
+                values = b[name].values if signed else np.abs(b[name].values)
+                peak[key] = np.maximum(peak[key], masked_max(values, in_probe))
+        lost = (b.contact_compression.values <= 0) if self.hertz else (b.wheel_load.values < 0)
+        self.lost["inside"] += (lost & in_wheel).sum(axis=0)
+        self.lost["outside"] += (lost & ~in_wheel).sum(axis=0)
+        for w in np.flatnonzero(lost.any(axis=0)):
+            if w not in self.onset:
+                i = int(np.argmax(lost[:, w]))
+                t = float(b.time.values[i])
+                self.onset[int(w)] = (t, float(self.x0[w] + self.speed * t), bool(in_wheel[i, w]))
+
+    def state(self) -> dict:
+        """As JSON: runtime.simulate stores it in the results' attribute ``every_step``."""
+        return {"peak": {k: np.where(np.isfinite(v), v, None).tolist() for k, v in self.peak.items()},
+                "lost": {k: v.tolist() for k, v in self.lost.items()}, "onset": {str(k): v for k, v in self.onset.items()}}
+
+    @staticmethod
+    def read(state: dict) -> tuple[dict, dict, dict]:
+        peak = {k: np.array([np.nan if x is None else x for x in np.ravel(v)]).reshape(np.shape(v)) if np.size(v)
+                else np.array(v, dtype=float) for k, v in state["peak"].items()}
+        return ({k: np.where(np.isnan(v), -np.inf, v) for k, v in peak.items()},
+                {k: np.array(v) for k, v in state["lost"].items()}, {int(k): tuple(v) for k, v in state["onset"].items()})
+
+
 def summary(ds: xr.Dataset) -> dict:
     """The indices of a run over its window (runtime/window.py): peaks per vehicle, wheel, probe and
     subgrade point, the ride indices per vehicle, the time each wheel spends in tension with the
-    compatibility contact, or off the rail with Hertz contact (``contact_loss``, s), and every index against the limits quoted in docs/validation.md
-    (``assessment``: one row per item and limit). Read in blocks of time, so a long run on disk is
-    never loaded whole. An item with no sample in the window has None."""
+    compatibility contact, or off the rail with Hertz contact (``contact_loss``, s, inside the window;
+    ``contact_loss_outside_window`` beyond it), and every index against the limits quoted in docs/validation.md
+    (``assessment``: one row per item and limit). The peaks and the contact come from every step of the run
+    (the results' ``every_step``) where the run kept it, else from the records; the ride indices from the
+    records, read in blocks of time, so a long run on disk is never loaded whole. An item with no sample in the
+    window has None."""
     from runtime import indices
 
     time = ds.time.values
     sample = float(time[1] - time[0]) if time.size > 1 else float(ds.attrs["every"] * ds.attrs["dt"])
+    step = float(ds.attrs["dt"])
     points = json.loads(ds.attrs["carbody_points"])
     vehicles, wheels = [str(v) for v in ds.vehicle.values], [str(w) for w in ds.wheel.values]
     probes = [str(p) for p in ds.probe.values]
     subgrade = "subgrade_deflection" in ds
-    hertz = "contact_compression" in ds
-    peak = {"acc": np.full(len(vehicles), -np.inf), "point": np.full((len(vehicles), len(points)), -np.inf),
-            "unloading": np.full(len(wheels), -np.inf), "rail": np.full(len(probes), -np.inf)}
-    if subgrade:
-        peak["subgrade_d"] = peak["subgrade_s"] = np.full(ds.sizes["point"], -np.inf)
     sleepers = "sleeper_displacement" in ds
-    if sleepers:
-        peak["sleeper"], peak["ballast"], peak["force"] = (np.full(ds.sizes["sleeper_probe"], -np.inf) for _ in range(3))
-    tension = np.zeros(len(wheels), dtype=np.int64)
-    onset = {}
-    x0, speed = ds.wheel_start_position.values, float(ds.attrs["speed"])
-
-    def masked_max(values, mask):
-        return np.where(mask, values, -np.inf).max(axis=0) if len(values) else -np.inf
-
-    for start in range(0, time.size, BLOCK_ROWS):
-        b = ds.isel(time=slice(start, start + BLOCK_ROWS))
-        in_vehicle, in_wheel = b.in_window_vehicle.values == 1, b.in_window_wheel.values == 1
-        in_probe = b.in_window_probe.values == 1
-        acc, pitch = b.carbody_acceleration.values, b.carbody_pitch_acceleration.values
-        peak["acc"] = np.maximum(peak["acc"], masked_max(np.abs(acc), in_vehicle))
-        for j, offset in enumerate(points):
-            a_p = np.abs(indices.carbody_point_acceleration(acc, pitch, offset))
-            peak["point"][:, j] = np.maximum(peak["point"][:, j], masked_max(a_p, in_vehicle))
-        peak["unloading"] = np.maximum(peak["unloading"], masked_max(b.wheel_unloading_rate.values, in_wheel))
-        if probes:
-            peak["rail"] = np.maximum(peak["rail"], masked_max(b.rail_deflection.values, in_probe[:, None]))
-        if sleepers:
-            for key, name, signed in (("sleeper", "sleeper_displacement", True), ("ballast", "ballast_acceleration", False),
-                                      ("force", "subgrade_force", True)):
-                values = b[name].values if signed else np.abs(b[name].values)
-                peak[key] = np.maximum(peak[key], masked_max(values, in_probe[:, None]))
-        if subgrade:
-            peak["subgrade_d"] = np.maximum(peak["subgrade_d"], masked_max(b.subgrade_deflection.values, in_probe[:, None]))
-            peak["subgrade_s"] = np.maximum(peak["subgrade_s"], masked_max(b.subgrade_stress.values, in_probe[:, None]))
-        lost = ((b.contact_compression.values <= 0) if hertz else (b.wheel_load.values < 0)) & in_wheel
-        tension += lost.sum(axis=0)
-        for w in np.flatnonzero(lost.any(axis=0)):
-            if wheels[w] not in onset:
-                t = float(b.time.values[np.argmax(lost[:, w])])
-                onset[wheels[w]] = {"time": t, "position": float(x0[w] + speed * t)}
+    hertz = "contact_compression" in ds
+    if "every_step" in ds.attrs:
+        peak, lost, onset = Peaks.read(json.loads(ds.attrs["every_step"]))
+        per_sample = step  # s a counted sample stands for
+    else:
+        peaks = Peaks(ds)
+        for start in range(0, time.size, BLOCK_ROWS):
+            peaks.update(ds.isel(time=slice(start, start + BLOCK_ROWS)))
+        peak, lost, onset = peaks.peak, peaks.lost, peaks.onset
+        per_sample = sample
+    tension, outside = lost["inside"], lost["outside"]
+    onset = {wheels[w]: {"time": t, "position": x, "inside_window": inside} for w, (t, x, inside) in sorted(onset.items())}
 
     def listed(names, values):
         return {n: (float(v) if np.isfinite(v) else None) for n, v in zip(names, values)}
@@ -95,6 +137,13 @@ def summary(ds: xr.Dataset) -> dict:
         if a.size < 2:
             reasons[vehicle] = (f"{vehicle} never has all its wheels inside the window {window_label}: give [output] "
                                 "window, a longer [solver] duration or (on a section) a longer section")
+            continue
+        if 1.0 / sample < indices.RIDE_SAMPLING * (1 - 1e-9):
+            why = (f"the records sample at {1 / sample:.3g} Hz, too coarse for the ride indices (Wk reaches "
+                   f"{indices.WK['f2']:g} Hz; records of at least {indices.RIDE_SAMPLING:g} Hz): not counted (give "
+                   f"[output] every <= {max(1, int(1 / (indices.RIDE_SAMPLING * step) + 1e-9))})")
+            reasons[f"{vehicle} sperling_w"] = reasons[f"{vehicle} wk_rms"] = f"{vehicle}: {why}"
+            warnings.append(f"the ride indices of {vehicle} not counted: {why}")
             continue
         ride[vehicle]["wk_rms"] = indices.wk_rms(a, 1.0 / sample)  # over the whole window
         records = int(seconds // record + 1e-9)
@@ -117,7 +166,8 @@ def summary(ds: xr.Dataset) -> dict:
                                             for v, row in zip(vehicles, peak["point"]) for p, x in zip(points, row)},
         "ride": ride,
         "contact": "hertz" if hertz else "compatibility",
-        "contact_loss": {w: float(n * sample) for w, n in zip(wheels, tension)},
+        "contact_loss": {w: float(n * per_sample) for w, n in zip(wheels, tension)},
+        "contact_loss_outside_window": {w: float(n * per_sample) for w, n in zip(wheels, outside)},
         "contact_loss_onset": onset,
         "sperling": {"record_s": record, "records": min(counted.values(), default=0), "resolution_hz": 1.0 / record,
                      "band_hz": [0.5, 40.0], "value": "the largest W over the records"},
@@ -142,7 +192,8 @@ def _assessment(out: dict, vehicles: list[str], points: list[float]) -> list[dic
     there (with Hertz contact a wheel that leaves the rail is part of the model)."""
     from runtime import indices
 
-    lost = {w for w, seconds in out["contact_loss"].items() if seconds > 0 and out["contact"] == "compatibility"}
+    lost = {w for w in out["contact_loss"] if out["contact"] == "compatibility"
+            and out["contact_loss"][w] + out["contact_loss_outside_window"][w] > 0}  # the window is for indices only
     invalid = lost | {v for v in vehicles if any(w.split(":", 1)[0] == v.split(":", 1)[0] for w in lost)}
     items = []
     for vehicle in vehicles:
@@ -211,12 +262,15 @@ def format_summary(data: dict) -> str:
         text.append("NOTE: no vehicle has all of its wheels inside the window at once; give [output] window, a "
                     "longer [solver] duration or a longer section")
     for wheel, first in data["contact_loss_onset"].items():
-        seconds, where = data["contact_loss"][wheel], f"first at t = {first['time']:.4g} s, x = {first['position']:.2f} m"
+        inside, outside = data["contact_loss"][wheel], data["contact_loss_outside_window"][wheel]
+        where = (f"first at t = {first['time']:.4g} s, x = {first['position']:.2f} m, "
+                 f"{'inside' if first['inside_window'] else 'outside'} the window")
+        seconds = f"{inside:.4g} s inside the window and {outside:.4g} s outside it"
         if data.get("contact") == "hertz":
-            text.append(f"NOTE: wheel {wheel} leaves the rail (Hertz contact lost) for {seconds:.4g} s, {where}")
+            text.append(f"NOTE: wheel {wheel} leaves the rail (Hertz contact lost) for {seconds}, {where}")
         else:
-            text.append(f"WARNING: wheel {wheel} is in tension (P < 0) for {seconds:.4g} s, {where}: the compatibility "
-                        "model (no loss of contact) does not hold there; its rows and its vehicle's are INVALID "
+            text.append(f"WARNING: wheel {wheel} is in tension (P < 0) for {seconds}, {where}: the compatibility model "
+                        "(no loss of contact) does not hold there; its rows and its vehicle's are INVALID "
                         '(use [contact] model = "hertz")')
     return "\n".join(text)
 

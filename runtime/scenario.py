@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.checks import known_keys, number, read_text, whole
+from modelgen.checks import known_keys, number, plausible, read_text, whole
 from modelgen.errors import Collector, InputError, Problem
 from runtime import window as window_module
 from runtime.irregularity import check_covers
@@ -74,6 +74,13 @@ class Scenario:
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
+
+    @property
+    def step_seconds(self) -> float:
+        """About the compiled step's cost on this kind of machine (benchmarks/simulate_steps.py: 95 us for 32 wheels
+        and 200 modes): a constant, the W x W Gram matrices (3 W^2 N multiply-adds), the W x W solve (W^3) and the
+        shapes at the wheels (W N)."""
+        return step_cost(len(self.train.wheels), len(self.track.omega))
 
     @property
     def record_bytes(self) -> int:
@@ -154,6 +161,14 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
                                                                                 extent is not None)
     c.raise_if_any()
 
+    for i, offset in enumerate(points):  # on the car body of every vehicle: within it, from its reference centre
+        outside = [m.NAME for m in dict.fromkeys(modules) if not -(m.LENGTH - m.FRONT) <= offset <= m.FRONT]
+        if not math.isfinite(offset) or outside:
+            span = ", ".join(f"{m.NAME} -{m.LENGTH - m.FRONT:g} to {m.FRONT:g} m" for m in dict.fromkeys(modules))
+            c.add(f"output.carbody_points[{i}]", f"{offset} m is not on the car body of "
+                  f"{', '.join(outside) or 'a vehicle'}", f"give offsets from the car-body centre within each vehicle "
+                  f"({span})")
+    c.raise_if_any()
     speed = speed_kmh / 3.6
     dt, duration, formulation, initial, beta, gamma = solver
     assembled = assemble(names, modules, parameters, speed, start)
@@ -184,6 +199,8 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
     elif size > MAX_RECORD_BYTES:
         c.add("output.every", f"would record {size / 2**30:.0f} GiB of time series, more than "
               f"{MAX_RECORD_BYTES // 2**30} GiB", "keep fewer samples (a larger every) or fewer modes and probes")
+    else:
+        _resources(c, track, assembled, steps)
     if steps < 1:
         c.add("solver.duration", f"{duration:g} s is shorter than one step of {dt:g} s",
               "give a duration of at least one step, or leave it out (until the train has left the section)")
@@ -206,6 +223,33 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
                     window=window, beta=beta, gamma=gamma, probes=probes, every=every, carbody_points=points,
                     sperling_window=sperling_window, subgrade_points=subgrade, following=following,
                     sleeper_probes=sleepers)
+
+
+MAX_SECONDS = 7 * 24 * 3600.0  # a run estimated to take longer is refused
+MAX_DENSE_BYTES = 4 * 2**30  # the static start's dense system at most
+
+
+def step_cost(wheels: int, modes: int) -> float:
+    """s: about one compiled step (Scenario.step_seconds)."""
+    return 5e-6 + 1.5e-10 * (3 * wheels**2 * modes + wheels**3) + 1e-9 * wheels * modes
+
+
+def _resources(c: Collector, track, train, steps: int) -> None:
+    """Refuse before any work what would not finish or fit: the static start's dense system over every unknown
+    (MAX_DENSE_BYTES), a run of more than MAX_SECONDS by the step's cost estimate."""
+    modes = len(track.omega)  # known: the time step's check has read them
+    unknowns = len(train.dofs) + modes + 2 * len(train.wheels)
+    dense = 3 * 8 * unknowns**2
+    if dense > MAX_DENSE_BYTES:
+        c.add("track.modes", f"{modes} modes make the static start solve a dense system of {unknowns} unknowns, "
+              f"about {dense / 2**30:.3g} GiB", "keep fewer modes, or a following track (extent = \"following\"), "
+              "whose segment needs far fewer")
+        return
+    seconds = steps * step_cost(len(train.wheels), modes)
+    if seconds > MAX_SECONDS:
+        c.add("solver.duration", f"asks for about {steps:.3g} steps x {step_cost(len(train.wheels), modes) * 1e6:.3g} us "
+              f"({len(train.wheels)} wheels, {modes} modes) = {seconds / 86400:.3g} days", "give a shorter run, a larger "
+              "dt, fewer modes or a shorter train (a sweep spreads many runs over a cluster)")
 
 
 def _time_step(c: Collector, dt: float, speed: float, track, irregularity, modules, parameters, contact,
@@ -310,6 +354,8 @@ def _parameters(c: Collector, table, modules, names) -> list[np.ndarray]:
             continue
         if (unit != "m" and value <= 0 and unit != "N s/m") or value < 0 and unit == "N s/m":
             c.add(where, f"must be {'>= 0' if unit == 'N s/m' else 'positive'}, got {value}", f"give the value in {unit}")
+            continue
+        if plausible(c, where, float(value), unit) is None:
             continue
         for k, n in enumerate(names):
             if n == vehicle:
@@ -421,9 +467,14 @@ def _solver(c: Collector, table):
               '"rest" (the loads applied as a step to an undeformed track)')
     beta = number(c, table, "solver", "beta", "1", positive=True, default=0.25)
     gamma = number(c, table, "solver", "gamma", "1", positive=True, default=0.5)
-    if beta is not None and gamma is not None and (gamma < 0.5 or beta < (gamma + 0.5) ** 2 / 4 - 1e-12):
-        c.add("solver.beta", f"beta = {beta}, gamma = {gamma} is not unconditionally stable",
-              "use gamma >= 1/2 and beta >= (gamma + 1/2)^2 / 4, e.g. beta = 0.25, gamma = 0.5 (average acceleration)")
+    # the unconditionally stable, second-order members of the Newmark family: gamma = 1/2, 1/4 <= beta <= 1/2
+    if beta is not None and not 0.25 - 1e-12 <= beta <= 0.5 + 1e-12:
+        c.add("solver.beta", f"beta = {beta} is outside 1/4 <= beta <= 1/2: below 1/4 the scheme is only conditionally "
+              "stable, above 1/2 its period error grows without gain", "use beta = 0.25 (average acceleration, the "
+              "default) or another value from 0.25 to 0.5")
+    if gamma is not None and abs(gamma - 0.5) > 1e-12:
+        c.add("solver.gamma", f"gamma = {gamma} is not 1/2: gamma > 1/2 damps the response numerically and makes the "
+              "scheme first order, gamma < 1/2 makes it unstable", "use gamma = 0.5 (the default)")
     return dt, duration, formulation, initial, beta, gamma
 
 

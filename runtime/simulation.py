@@ -19,6 +19,9 @@ Signals (all downward positive, SI units):
   the retained modes leave out (FETrack.continuum_residual), with the static correction on;
 - ``in_window_wheel(time, wheel)``, ``in_window_vehicle(time, vehicle)``, ``in_window_probe(time)``:
   1 where the sample counts for the indices (runtime/window.py), 0 elsewhere.
+
+The records keep every ``[output] every``-th step; the peaks, the tension and the loss of contact are taken
+over every step all the same (runtime.results.Peaks, the attribute ``every_step``).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from modelgen.errors import SimulationError
 from runtime import scenario as scenario_module
 from runtime.coupling import Coupling, StructuredStepper
 from runtime.newmark import Newmark
+from runtime.results import Peaks
 
 
 def build(sc: scenario_module.Scenario, track=None, origin: float = 0.0) -> tuple[Coupling, Newmark]:
@@ -117,7 +121,18 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
                  "z": z[None]}
         if sc.contact is not None:
             first["delta"] = u[None, coupling.dynamic:]
-        sink.add(_with_probes(sc, plan[0], first, np.zeros(1)))
+        peaks = None
+
+        def record(segment, rows, steps):  # every step into the peaks, every sc.every-th into the records
+            nonlocal peaks
+            full = _with_probes(sc, segment, rows, steps * sc.dt)
+            block = _dataset(sc, coupling.train, full, steps * sc.dt)
+            peaks = peaks or Peaks(block)
+            peaks.update(block)
+            kept = steps % sc.every == 0
+            sink.add(full if kept.all() else {key: value[kept] for key, value in full.items()})
+
+        record(plan[0], first, np.zeros(1, dtype=np.int64))
         with threadpool_limits(limits=1), progress_module.enabled(progress), \
                 progress_module.bar(sc.steps, "step", "simulate") as bar:
             for previous, segment in zip([None, *plan[:-1]], plan):
@@ -130,18 +145,17 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
                 for i0 in range(segment.first, segment.last, CHUNK):
                     n = min(CHUNK, segment.last - i0)
                     try:
-                        u, v, a, rows, failed = step.advance(i0, n, u, v, a, sc.every, rates)
+                        u, v, a, rows, failed = step.advance(i0, n, u, v, a, 1, rates)
                     except SimulationError as exc:  # a contact solve that did not converge: name the scenario
                         raise SimulationError(f"{sc.source}: {exc}") from None
                     if failed >= 0:
                         i = i0 + failed + 1
                         raise SimulationError(f"{sc.source}: the state became non-finite at step {i} "
                                               f"(t = {i * sc.dt:.6g} s); check the parameters, or reduce dt")
-                    recorded = np.arange(i0 + 1, i0 + n + 1)
-                    recorded = recorded[recorded % sc.every == 0]
-                    sink.add(_with_probes(sc, segment, rows, recorded * sc.dt))
+                    record(segment, rows, np.arange(i0 + 1, i0 + n + 1))
                     bar.update(n)
-        result = sink.finish(_shift_variables(shifts) if sc.following is not None else None)
+        result = sink.finish(_shift_variables(shifts) if sc.following is not None else None,
+                             {"every_step": json.dumps(peaks.state())})
     return result if out is None else xr.open_dataset(atomic.location(out), engine="h5netcdf")
 
 
@@ -239,16 +253,23 @@ class _Sink:
                 if "time" in variable.dims:
                     f.variables[name][old:] = variable.values
 
-    def finish(self, extra: dict | None = None) -> xr.Dataset | None:
+    def finish(self, extra: dict | None, attrs: dict) -> xr.Dataset | None:
         """The Dataset when in memory; else the last block goes to the file, and None. ``extra``: variables
-        without a time dimension, known at the end (a following track's crossings)."""
+        without a time dimension, ``attrs``: attributes, both known at the end (a following track's crossings,
+        the peaks over every step)."""
+        import h5netcdf
+
         if self.file is None:
             ds = self._block()
-            return ds.assign(extra) if extra else ds
+            ds = ds.assign(extra) if extra else ds
+            ds.attrs.update(attrs)
+            return ds
         if self.rows:
             self._flush()
         if extra:
             xr.Dataset(extra).to_netcdf(self.file, mode="a", engine="h5netcdf")
+        with h5netcdf.File(self.file, "a") as f:
+            f.attrs.update(attrs)
         return None
 
 

@@ -20,6 +20,7 @@ import hashlib
 import io
 import itertools
 import json
+import math
 import sys
 import time
 import tomllib
@@ -36,6 +37,7 @@ from runtime import scenario as scenario_module
 
 SCENARIO_TABLES = ("train", "track", "irregularity", "solver", "output")
 MAX_WORKERS = 256
+MAX_CASES = 100_000  # cases of one sweep
 SUMMARY_INTERVAL = 1.0  # s between rewrites of summary.csv while a sweep runs (and once at its end)
 
 
@@ -79,6 +81,11 @@ def parse_vary(items: list[str], sc: scenario_module.Scenario, seeds: int | None
         c.add("", "the grid is empty", "give at least one --vary KEY=v1,v2,... or --seeds N")
     if seeds is not None and seeds < 1:
         c.add("--seeds", f"must be >= 1, got {seeds}", "give the number of irregularity seeds per case")
+    count = math.prod(len(v) for v in grid.values()) * (seeds or 1)
+    if count > MAX_CASES:  # before anything is enumerated
+        c.add("--vary" if not seeds else "--seeds", f"the grid has {count:.3g} cases, more than {MAX_CASES:g} (at a "
+              "few seconds a case that is days of computing, and their files)", "give fewer values or seeds")
+        c.raise_if_any()
     elif seeds:
         if sc.data.get("irregularity", {}).get("kind") != "psd":
             c.add("--seeds", "needs a random irregularity", 'use [irregularity] kind = "psd" in the scenario')

@@ -85,7 +85,7 @@ def test_harmonic_example_is_free_of_end_spikes_and_converged_in_modes():
 def test_short_wave_track_at_300_kmh_flags_the_wheels_in_tension(tmp_path):
     """1 mm at 1 m wavelength, 300 km/h (V^2 r'' m_w is 2.6 times the static load): the compatibility model
     pulls the wheels in tension. The summary gives the seconds each wheel spends with P < 0 inside the
-    window (every wheel listed), the table warns with wheel, time and position, and the rows of those
+    window and outside it (every wheel listed), the table warns with wheel, time and position, and the rows of those
     wheels and their vehicle are invalid, neither pass nor fail."""
     import xarray as xr
 
@@ -121,14 +121,17 @@ duration = 1.0
         x = ds.wheel_start_position.values[None, :] + float(ds.attrs["speed"]) * ds.time.values[:, None]
         inside = (x >= summary["window"]["start"]) & (x <= summary["window"]["end"])
         tension = ((ds.wheel_load.values < 0) & inside).sum(axis=0) * float(ds.time[1])
+        outside = ((ds.wheel_load.values < 0) & ~inside).sum(axis=0) * float(ds.time[1])
         wheels = [str(w) for w in ds.wheel.values]
     assert list(summary["contact_loss"]) == wheels
     assert np.allclose([summary["contact_loss"][w] for w in wheels], tension) and tension.min() > 0
+    assert np.allclose([summary["contact_loss_outside_window"][w] for w in wheels], outside)  # records of every step
     rows = [r for r in summary["assessment"] if r["item"].startswith("0:")]
     assert rows and all(r["status"] == "invalid" and r["pass"] is None for r in rows)
     assert "WARNING: wheel 0:bogies[0].wheelsets[0] is in tension" in run.stdout and "INVALID" in run.stdout
     first = summary["contact_loss_onset"]["0:bogies[0].wheelsets[0]"]
-    assert summary["window"]["start"] <= first["position"] <= summary["window"]["end"]
+    window = summary["window"]["start"] <= first["position"] <= summary["window"]["end"]
+    assert first["inside_window"] == window and f"{'inside' if window else 'outside'} the window" in run.stdout
 
 
 def test_the_default_window_and_which_samples_count():

@@ -239,7 +239,7 @@ def test_geometry_of_a_topology(tmp_path, replace, where, words):
 @pytest.mark.parametrize("override, words", [
     ('"double_deck_coach.bogies[0].wheelsets[0].offset" = 40.0', "outside the vehicle"),
     ('"double_deck_coach.bogies[0].wheelsets[1].offset" = 1.2', "two wheelsets at one position"),
-    ('"double_deck_coach.carbody.mass" = 1e308', "not finite"),
+    ('"double_deck_coach.carbody.mass" = 1e308', "outside the plausible range"),
 ])
 def test_geometry_and_numbers_of_overrides(tmp_path, override, words):
     path = tmp_path / "s.toml"

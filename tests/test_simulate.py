@@ -291,13 +291,24 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, change, words):
     assert not out.exists() and list(tmp_path.iterdir()) == [path]
 
 
-def test_non_finite_state_stops_with_step_and_time(tmp_path):
+def test_non_finite_state_stops_with_step_and_time(tmp_path, monkeypatch):
+    """A state that turns non-finite inside the compiled step (a NaN put into the first chunk's state, as an
+    overflow would) stops the run with exit 1, the scenario, the step and its time; nothing is written."""
+    from runtime.compiled import CompiledStepper
+
+    advance = CompiledStepper.advance
+
+    def poisoned(self, i0, n, u, v, a, *rest):
+        u = u.copy()
+        u[0] = np.nan
+        return advance(self, i0, n, u, v, a, *rest)
+
+    monkeypatch.setattr(CompiledStepper, "advance", poisoned)
     path = tmp_path / "blowup.toml"
-    path.write_text(_toml(base(irregularity={"amplitude": 1e300})))
-    out = tmp_path / "out.nc"
-    run = cli("simulate", str(path), "--out", str(out))
+    path.write_text(_toml(base()))
+    run = cli("simulate", str(path), "--out", str(tmp_path / "out.nc"), "--summary", str(tmp_path / "s.json"))
     assert run.returncode == 1 and "Traceback" not in run.stderr
-    assert "step" in run.stderr and "t = " in run.stderr and "finite" in run.stderr
+    assert f"{path}: the state became non-finite at step 1 (t = 0.0005 s)" in run.stderr
     assert list(tmp_path.iterdir()) == [path]
 
 

@@ -192,13 +192,29 @@ def test_a_client_killed_with_sigkill_resumes(tmp_path):
     assert sorted(p.name for p in (out / "cases").iterdir()) == sorted(p.name for p in finished(out))
 
 
-def test_a_failing_case_is_recorded_and_the_others_finish(scenario_file, tmp_path, cluster):
+def test_a_failing_case_is_recorded_and_the_others_finish(scenario_file, tmp_path, monkeypatch):
+    """A case whose run fails (here the simulation made to fail for one amplitude, on an in-process cluster so that
+    the test can make it fail) is recorded with its error; the other runs."""
+    from dask.distributed import LocalCluster
+
+    from modelgen.errors import SimulationError
+    from runtime import simulation
+
+    original = simulation.simulate
+
+    def failing(sc, **options):
+        if sc.irregularity.amplitude == 0.004:
+            raise SimulationError("the state became non-finite at step 7 (t = 0.0035 s)")
+        return original(sc, **options)
+
+    monkeypatch.setattr(simulation, "simulate", failing)
     out = tmp_path / "out"
-    # an amplitude of 1e300 makes the state overflow: that case fails, the other runs
-    sweep.sweep(scenario_file, ["irregularity.amplitude=0.001,1e300"], out, scheduler=cluster, progress=False)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as local:
+        sweep.sweep(scenario_file, ["irregularity.amplitude=0.001,0.004"], out, scheduler=local.scheduler_address,
+                    progress=False)
     status = {r["irregularity.amplitude"]: (r["status"], r["error"]) for r in rows(out)}
     assert status["0.001"] == ("done", "")
-    assert status["1e+300"][0] == "failed" and "non-finite" in status["1e+300"][1]
+    assert status["0.004"][0] == "failed" and "non-finite at step 7" in status["0.004"][1]
 
 
 @pytest.mark.parametrize("args, words", [

@@ -295,7 +295,7 @@ MAX_SLEEPERS = 200_000
 def from_table(table: dict, c, path: str = "track", following: bool = False) -> BallastedTrack | None:
     """Check a ``[track] model = "ballasted"`` table; problems go to the collector ``c`` (all of them). On a
     following track ``length`` is the segment's and optional (None), the zones in line coordinates."""
-    from modelgen.checks import join, known_keys, number, whole
+    from modelgen.checks import join, known_keys, number, plausible, whole
 
     before = len(c.problems)
     required = set(TABLES) | (set() if following else {"length"})
@@ -319,8 +319,8 @@ def from_table(table: dict, c, path: str = "track", following: bool = False) -> 
             continue
         for key, unit in units.items():
             if key in sub:
-                values[f"{name}.{key}"] = number(c, sub, where, key, unit, positive=True,
-                                                  allow_zero=f"{name}.{key}" in ZERO_ALLOWED)
+                values[f"{name}.{key}"] = plausible(c, f"{where}.{key}", number(
+                    c, sub, where, key, unit, positive=True, allow_zero=f"{name}.{key}" in ZERO_ALLOWED), unit)
     spacing = values.get("pads.spacing")
     if spacing is not None and length is not None and spacing > length:
         c.add(join(path, "pads.spacing"), f"is longer than the section ({spacing} m > {length} m)",

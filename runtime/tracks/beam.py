@@ -186,7 +186,7 @@ def from_table(table: dict, c, path: str = "track", following: bool = False) -> 
     following track (``following``) ``length`` and ``modes`` are the segment's, both optional: the returned
     beam's length is then the given one or None, its modes the given number or None (made by
     runtime.tracks.following.build once the train is known)."""
-    from modelgen.checks import known_keys, number, whole
+    from modelgen.checks import known_keys, number, plausible, whole
 
     required = {"bending_stiffness", "mass_per_length", "foundation_stiffness", "damping_ratio"}
     known_keys(c, table, path, KEYS, required=required if following else set(KEYS) - {"model"})
@@ -195,9 +195,11 @@ def from_table(table: dict, c, path: str = "track", following: bool = False) -> 
         c.add(f"{path}.length", f"is {length:g} m, longer than a section can be ({MAX_LENGTH:g} m)",
               "give the length of the section in m")
         length = None
-    ei = number(c, table, path, "bending_stiffness", "N m^2", positive=True)
-    m = number(c, table, path, "mass_per_length", "kg/m", positive=True)
-    k = number(c, table, path, "foundation_stiffness", "N/m^2", positive=True, allow_zero=True)
+    ei = plausible(c, f"{path}.bending_stiffness", number(c, table, path, "bending_stiffness", "N m^2", positive=True),
+                   "N m^2")
+    m = plausible(c, f"{path}.mass_per_length", number(c, table, path, "mass_per_length", "kg/m", positive=True), "kg/m")
+    k = plausible(c, f"{path}.foundation_stiffness", number(c, table, path, "foundation_stiffness", "N/m^2",
+                                                           positive=True, allow_zero=True), "N/m^2")
     xi = number(c, table, path, "damping_ratio", "1", positive=True, allow_zero=True)
     modes = whole(c, table, path, "modes", minimum=1, maximum=MAX_MODES,
                   fix="give the number of modes to keep, e.g. modes = 120")
