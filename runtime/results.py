@@ -166,6 +166,7 @@ def summary(ds: xr.Dataset) -> dict:
                                             for v, row in zip(vehicles, peak["point"]) for p, x in zip(points, row)},
         "ride": ride,
         "contact": "hertz" if hertz else "compatibility",
+        "initial": str(ds.attrs["initial"]),
         "contact_loss": {w: float(n * per_sample) for w, n in zip(wheels, tension)},
         "contact_loss_outside_window": {w: float(n * per_sample) for w, n in zip(wheels, outside)},
         "contact_loss_onset": onset,
@@ -266,6 +267,9 @@ def format_summary(data: dict) -> str:
         where = (f"first at t = {first['time']:.4g} s, x = {first['position']:.2f} m, "
                  f"{'inside' if first['inside_window'] else 'outside'} the window")
         seconds = f"{inside:.4g} s inside the window and {outside:.4g} s outside it"
+        if first["time"] == 0.0 and data.get("initial") == "rest":
+            where += ' (the rest start holds the wheels at z = 0, off the irregularity: [solver] initial = "static" '\
+                     "starts them on the rail)"
         if data.get("contact") == "hertz":
             text.append(f"NOTE: wheel {wheel} leaves the rail (Hertz contact lost) for {seconds}, {where}")
         else:

@@ -200,7 +200,7 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
         c.add("output.every", f"would record {size / 2**30:.0f} GiB of time series, more than "
               f"{MAX_RECORD_BYTES // 2**30} GiB", "keep fewer samples (a larger every) or fewer modes and probes")
     else:
-        _resources(c, track, assembled, steps)
+        _resources(c, track, assembled, steps, following is not None)
     if steps < 1:
         c.add("solver.duration", f"{duration:g} s is shorter than one step of {dt:g} s",
               "give a duration of at least one step, or leave it out (until the train has left the section)")
@@ -234,7 +234,7 @@ def step_cost(wheels: int, modes: int) -> float:
     return 5e-6 + 1.5e-10 * (3 * wheels**2 * modes + wheels**3) + 1e-9 * wheels * modes
 
 
-def _resources(c: Collector, track, train, steps: int) -> None:
+def _resources(c: Collector, track, train, steps: int, following: bool) -> None:
     """Refuse before any work what would not finish or fit: the static start's dense system over every unknown
     (MAX_DENSE_BYTES), a run of more than MAX_SECONDS by the step's cost estimate."""
     modes = len(track.omega)  # known: the time step's check has read them
@@ -242,8 +242,9 @@ def _resources(c: Collector, track, train, steps: int) -> None:
     dense = 3 * 8 * unknowns**2
     if dense > MAX_DENSE_BYTES:
         c.add("track.modes", f"{modes} modes make the static start solve a dense system of {unknowns} unknowns, "
-              f"about {dense / 2**30:.3g} GiB", "keep fewer modes, or a following track (extent = \"following\"), "
-              "whose segment needs far fewer")
+              f"about {dense / 2**30:.3g} GiB", "keep fewer modes ([track] modes), or a shorter train (the segment "
+              "holds the whole train)" if following else "keep fewer modes, or a following track (extent = "
+              "\"following\"), whose segment needs far fewer")
         return
     seconds = steps * step_cost(len(train.wheels), modes)
     if seconds > MAX_SECONDS:

@@ -190,6 +190,17 @@ def test_measured_sine_gives_back_its_derivatives(tmp_path):
     np.testing.assert_allclose(d2z, -amplitude * k**2 * np.sin(k * xi), atol=3e-4 * amplitude * k**2)
 
 
+def test_a_profile_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """Spreadsheets start a UTF-8 CSV with a byte-order mark: it is not part of the header."""
+    x = np.arange(0.0, 50.0 + 1e-9, 0.5)
+    write_profile(tmp_path / "plain.csv", x, 1e-3 * np.sin(x))
+    (tmp_path / "marked.csv").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "plain.csv").read_bytes())
+    (plain, none), (marked, problems) = (check({"kind": "file", "file": f}, tmp_path) for f in ("plain.csv", "marked.csv"))
+    assert not none and not problems
+    xi = np.linspace(5.0, 45.0, 81)
+    assert np.array_equal(plain.profile(xi)[0], marked.profile(xi)[0])
+
+
 def test_smoothing_wavelength_halves_that_wavelength(tmp_path):
     x = np.arange(0.0, 200.0 + 1e-9, 0.1)
     write_profile(tmp_path / "p.csv", x, np.sin(2 * math.pi * x / 4.0))

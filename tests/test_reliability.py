@@ -402,3 +402,170 @@ def test_ctrl_c_is_one_line_exit_130_and_nothing_left(tmp_path):
     _, err = run.communicate(timeout=60)
     assert run.returncode == 130 and err.strip() == "vtsgen simulate: interrupted; no output was changed", err
     assert out.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["long.toml", "r.nc"]
+
+
+# --- what the records keep does not change the verdict ---------------------------------------------------------------
+
+DIP = """
+[train]
+vehicles = ["double_deck_coach"]
+speed_kmh = 200.0
+start = 9.5
+[track]
+model = "beam"
+length = 80.0
+bending_stiffness = 1.33e7
+mass_per_length = 1500.0
+foundation_stiffness = 9.4e7
+damping_ratio = 0.05
+modes = 240
+[irregularity]
+kind = "dip"
+depth = 0.002
+length = 1.0
+position = 10.0
+[solver]
+dt = 1e-5
+duration = 0.12
+[output]
+probes = [40.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def dipped_weld():
+    """A dipped weld at 10 m, outside the default window (20 to 60 m), at 200 km/h with compatibility contact:
+    its two leading wheels are pulled in tension there. Recorded at every step and at every 2000th."""
+    from runtime.results import summary
+    from runtime.simulation import simulate
+
+    runs = {}
+    for every in (1, 2000):
+        ds = simulate(DIP + f"every = {every}\n")
+        runs[every] = ds, summary(ds)
+    return runs
+
+
+def test_peaks_tension_and_contact_loss_come_from_every_step(dipped_weld):
+    """Kept at 2000th steps (50 Hz), the records miss the dip; the peaks, the seconds in tension and their onset
+    are those of every step all the same, and so is every safety verdict."""
+    (full, every_step), (_, coarse) = dipped_weld[1], dipped_weld[2000]
+    for key in ("peak_carbody_acceleration", "peak_wheel_unloading_rate", "peak_rail_deflection", "contact_loss",
+                "contact_loss_outside_window", "contact_loss_onset"):
+        assert coarse[key] == every_step[key], key
+    assert sum(every_step["contact_loss_outside_window"].values()) > 0
+    rows = {(r["item"], r["index"]): r["status"] for r in every_step["assessment"]}
+    for r in coarse["assessment"]:
+        if r["index"] not in ("sperling_w", "wk_rms"):
+            assert r["status"] == rows[(r["item"], r["index"])]
+    # the peaks are those of the full records
+    in_wheel = full.in_window_wheel.values == 1
+    assert every_step["peak_wheel_unloading_rate"] == {
+        str(w): float(np.max(full.wheel_unloading_rate.values[in_wheel[:, k], k])) if in_wheel[:, k].any() else None
+        for k, w in enumerate(full.wheel.values)}
+
+
+def test_ride_indices_are_not_counted_from_records_under_200_hz():
+    from runtime.results import summary
+    from runtime.simulation import simulate
+
+    fine, coarse = (summary(simulate(short(**{"start = 0.0": "start = 100.0", "probes = [100.0]": f"probes = [100.0]\nevery = {every}\n"
+                                                                  "window = [0.0, 200.0]"}))) for every in (25, 26))
+    assert all(v["wk_rms"] is not None for v in fine["ride"].values())  # 200 Hz
+    assert all(v["sperling_w"] is None and v["wk_rms"] is None for v in coarse["ride"].values())
+    assert any("192 Hz, too coarse for the ride indices" in w and "every <= 25" in w for w in coarse["warnings"])
+    assert any(r["status"] == "not counted" and "every <= 25" in r["reason"] for r in coarse["assessment"]
+               if r["index"] == "wk_rms")
+
+
+def test_tension_outside_the_window_is_reported_and_invalidates(dipped_weld):
+    """The window is for the indices: the wheels in tension at the dip, before the window, are reported with
+    their seconds (counted on every step), the place and that it was outside; their rows are INVALID."""
+    from runtime.results import format_summary
+
+    full, out = dipped_weld[1]
+    inside = full.in_window_wheel.values == 1
+    tension = full.wheel_load.values < 0
+    lead = "0:bogies[0].wheelsets[0]"
+    assert tension[:, 0].any() and not (tension & inside).any()  # all of it before the window
+    assert out["contact_loss"][lead] == 0.0
+    assert out["contact_loss_outside_window"][lead] == pytest.approx(tension[:, 0].sum() * 1e-5)
+    onset = out["contact_loss_onset"][lead]
+    assert onset["inside_window"] is False and 9.5 < onset["position"] < 12.0  # at the dip
+    text = format_summary(out)
+    assert f"WARNING: wheel {lead} is in tension" in text and "outside the window" in text
+    lost = {lead, "0:bogies[0].wheelsets[1]", "0:double_deck_coach"}  # the leading bogie's wheels, their vehicle
+    assert {r["item"] for r in out["assessment"] if r["status"] == "invalid"} == lost
+
+
+def test_hertz_wheels_started_at_rest_off_the_rail_are_reported(tmp_path):
+    """Hertz contact from rest: the wheels start at z = 0, above a rail that the 2 mm dip under the first wheel
+    lowers: that wheel flies until it lands, before the window, and the summary says so."""
+    from runtime.results import format_summary, summary
+    from runtime.simulation import simulate
+
+    text = DIP.replace("start = 9.5", "start = 12.55").replace("duration = 0.12", "duration = 0.02")  # wheel at 10 m
+    text = text.replace("[solver]", '[contact]\nmodel = "hertz"\nwheel_radius = 0.43\n[solver]\ninitial = "rest"')
+    out = summary(simulate(text))
+    lead = "0:bogies[0].wheelsets[0]"
+    assert out["contact_loss_outside_window"][lead] > 0 and out["contact_loss_onset"][lead]["time"] == 0.0
+    assert f"NOTE: wheel {lead} leaves the rail (Hertz contact lost)" in format_summary(out)
+    assert 'the rest start holds the wheels at z = 0' in format_summary(out)
+
+
+# --- resources -------------------------------------------------------------------------------------------------------
+
+def test_work_that_would_not_finish_is_refused_before_it_starts(tmp_path):
+    """A train of 1000 two-axle wagons for 10 minutes: refused with the estimate (steps x us = days); a sweep of
+    a million cases and a billion seeds: refused before a case is enumerated."""
+    wagons = ", ".join(['"two_axle_wagon"'] * 1000)
+    path = tmp_path / "long.toml"
+    path.write_text(f"""
+[train]
+vehicles = [{wagons}]
+speed_kmh = 100.0
+[track]
+model = "beam"
+extent = "following"
+modes = 2000
+bending_stiffness = 1.33e7
+mass_per_length = 1500.0
+foundation_stiffness = 9.4e7
+damping_ratio = 0.05
+[irregularity]
+kind = "none"
+[solver]
+dt = 5e-4
+duration = 600.0
+[output]
+every = 10
+""")
+    start = time.time()
+    refused(vtsgen("simulate", path, "--quiet"), "solver.duration", "steps x", "(2000 wheels, 2000 modes)", "days")
+    short_path = tmp_path / "s.toml"
+    short_path.write_text(short())
+    many = ",".join(str(100 + i / 10) for i in range(1000))
+    refused(vtsgen("sweep", short_path, "--vary", f"train.speed_kmh={many}", "--vary",
+                   f"track.damping_ratio={','.join(str(0.01 + i / 1e5) for i in range(1000))}", "--out",
+                   tmp_path / "out"), "the grid has 1e+06 cases")
+    psd = short(**{'kind = "harmonic"': 'kind = "psd"\nspectrum = "german_low"\nseed = 1', "amplitude = 0.002": "",
+                   "wavelength = 20.0": "", "phase = 0.0": ""})
+    short_path.write_text(psd)
+    refused(vtsgen("sweep", short_path, "--seeds", "1000000000", "--out", tmp_path / "out"), "--seeds", "1e+09 cases")
+    assert not (tmp_path / "out").exists() and time.time() - start < 60
+
+
+def test_a_long_run_states_its_estimate_before_it_starts(tmp_path, monkeypatch):
+    import runtime.simulation
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runtime.simulation, "simulate", stop)
+    path = tmp_path / "s.toml"
+    line = (ROOT / "examples" / "line_beam.toml").read_text().replace("duration = 18.0", "duration = 2000.0")
+    profile = line[line.index("[irregularity]"):line.index("[solver]")]
+    path.write_text(line.replace(profile, '[irregularity]\nkind = "harmonic"\namplitude = 0.002\nwavelength = 20.0\n'))
+    run = vtsgen("simulate", path, "--out", tmp_path / "r.nc")
+    assert run.returncode == 130
+    assert "vtsgen simulate: about 1e+07 steps x" in run.stderr and "min" in run.stderr and "records about" in run.stderr
