@@ -55,3 +55,7 @@ class Collector:
 
 class SimulationError(RuntimeError):
     """A run that could not go on (a non-finite state); the message names the step and time."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, with what the command kept (its message replaces the default "no output was changed")."""

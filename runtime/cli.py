@@ -136,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int, metavar="N", help="workers of the local cluster (default 2)")
     p.add_argument("--plot", metavar="DIR", help="draw each summary output against each varied key")
+    p.add_argument("--restart", action="store_true",
+                   help="remove the cases of the sweep DIR holds and run them anew (a changed scenario)")
     p.set_defaults(run=_sweep)
 
     p = sub.add_parser("sensitivity", parents=[quiet], help="gradients and elasticities of rms outputs by automatic differentiation")
@@ -184,8 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationError as exc:  # a run that could not go on; nothing was written
         print(f"vtsgen {args.command}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:  # Ctrl-C: every temporary file is gone, every target as it was
-        print(f"vtsgen {args.command}: interrupted; no output was changed", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Ctrl-C: every temporary file is gone, every target as it was (or as it says)
+        print(f"vtsgen {args.command}: {str(exc) or 'interrupted; no output was changed'}", file=sys.stderr)
         return 130
     except OSError as exc:
         import errno
@@ -311,7 +313,7 @@ def _sweep(args) -> int:
     from runtime import sweep
 
     summary = sweep.sweep(args.scenario, args.vary, args.out, seeds=args.seeds, scheduler=args.scheduler,
-                          workers=args.workers, progress=not args.quiet)
+                          workers=args.workers, progress=not args.quiet, restart=args.restart)
     print(f"summary: {summary}")
     if args.plot:
         sweep.plot(args.out, args.plot)

@@ -167,6 +167,7 @@ def summary(ds: xr.Dataset) -> dict:
         "ride": ride,
         "contact": "hertz" if hertz else "compatibility",
         "initial": str(ds.attrs["initial"]),
+        "vehicle_modules": json.loads(ds.attrs.get("vehicle_modules", "{}")),  # SHA-256 of the code that ran
         "contact_loss": {w: float(n * per_sample) for w, n in zip(wheels, tension)},
         "contact_loss_outside_window": {w: float(n * per_sample) for w, n in zip(wheels, outside)},
         "contact_loss_onset": onset,
@@ -255,6 +256,9 @@ def format_summary(data: dict) -> str:
     text.append(f"Sperling W over {sp['record_s']:g} s records ({sp['resolution_hz']:.3g} Hz resolution, "
                 f"{sp['band_hz'][0]:g}-{sp['band_hz'][1]:g} Hz), {sp['value']}; at least {sp['records']} whole "
                 "records of each vehicle counted.")
+    if data.get("vehicle_modules"):
+        text.append("Vehicle modules run (SHA-256 of their bytes): " + ", ".join(
+            f"{name} {digest[:16]}" for name, digest in data["vehicle_modules"].items()) + ".")
     text += [f"WARNING: {w}" for w in data["warnings"]]
     if all(v is None for v in data["peak_wheel_unloading_rate"].values()):
         text.append("NOTE: nothing counted: no wheel is inside the window during the run; give [output] window, a "

@@ -317,7 +317,8 @@ def _dataset(sc, train, out, time) -> xr.Dataset:
                "window_after": sc.window.after,
                "speed": sc.speed, "dt": sc.dt, "every": sc.every, "sperling_window": sc.sperling_window,
                "carbody_points": json.dumps(list(sc.carbody_points)),
-               "vehicle_models": json.dumps({m.NAME: m.TOPOLOGY_SHA256 for m in sc.modules}, sort_keys=True)},
+               "vehicle_models": json.dumps({m.NAME: m.TOPOLOGY_SHA256 for m in sc.modules}, sort_keys=True),
+               "vehicle_modules": json.dumps({m.NAME: m.MODULE_SHA256 for m in sc.modules}, sort_keys=True)},
     )
     if sc.following is not None:
         f = sc.following

@@ -11,6 +11,13 @@ hands out again (its worker died after finishing it) is not computed twice. The 
 ``summary.csv`` from the rows the workers return (the case files are read once, when a sweep
 resumes), one row per finished or failed case in grid order, rewritten at most once a second while
 the sweep runs and at its end. Running the same command again skips the finished cases.
+
+A sweep's identity is everything that determines a case's result besides its changes: the scenario as
+parsed, the bytes of its vehicle modules, the content of its profile file and the vtsgen version
+(``identity``, in manifest.json and in every case file). A folder that holds a sweep of another identity is
+refused (``--restart`` empties it first); a case file whose bytes do not match the checksum written beside
+it (``cases/<id>.sha256``), or that belongs to another sweep, runs again. Ctrl-C keeps the finished cases
+and records the interrupted ones as nothing: they run on the next call.
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from modelgen.atomic import atomic_path, remove_stale
-from modelgen.errors import Collector, InputError, Problem
+from modelgen.errors import Collector, InputError, Interrupted, Problem
 from runtime import results
 from runtime import scenario as scenario_module
 
@@ -126,47 +133,88 @@ def case_id(changes: dict) -> str:
     return hashlib.sha256(json.dumps(changes, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def run_case(data: dict, source: str, base_dir: str, case: Case, directory: str) -> dict:
-    """On a worker: the summary row of one case, from its file when that is whole, else simulated and
-    written atomically (``cases/<id>.nc``, or ``cases/<id>.error.json`` when it fails)."""
+def identity(sc: scenario_module.Scenario) -> dict:
+    """What determines a case's result besides its changes, and its hash (``key``): the scenario as parsed, the
+    SHA-256 of each vehicle module's bytes, of the profile file (a measured irregularity) and the vtsgen version."""
+    from modelgen import version
+
+    table = sc.data.get("irregularity", {})
+    profile = None
+    if table.get("kind") == "file":
+        profile = hashlib.sha256((Path(sc.base_dir) / table["file"]).read_bytes()).hexdigest()
+    parts = {"scenario": sc.data, "vehicle_modules": {m.NAME: m.MODULE_SHA256 for m in sc.modules},
+             "profile": profile, "vtsgen": version()}
+    return {**parts, "key": hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()}
+
+
+def run_case(data: dict, source: str, base_dir: str, case: Case, directory: str, key: str) -> dict:
+    """On a worker: the summary row of one case, from its file when that is whole and of this sweep (``key``, its
+    identity), else simulated and written atomically (``cases/<id>.nc`` with its checksum ``cases/<id>.sha256``,
+    or ``cases/<id>.error.json`` when it fails)."""
     from runtime.simulation import simulate
 
     cases = Path(directory) / "cases"
-    row = finished_row(Path(directory), case)
+    row = finished_row(Path(directory), case, key)
     if row is not None:
         return row
     try:
         sc = scenario_module.from_dict(data, source, Path(base_dir)).replaced(case.changes)
         ds = simulate(sc)
         peaks = results.summary(ds)
-        ds.attrs.update(case_id=case.id, case=json.dumps(case.changes, sort_keys=True),
+        ds.attrs.update(case_id=case.id, case=json.dumps(case.changes, sort_keys=True), sweep=key,
                         summary=json.dumps(peaks, sort_keys=True))
-        results.write_netcdf(ds, cases / f"{case.id}.nc")
+        file = cases / f"{case.id}.nc"
+        import dask
+
+        with dask.config.set(scheduler="synchronous"):  # a local file lock, not one held through the scheduler
+            results.write_netcdf(ds, file)
+        with atomic_path(cases / f"{case.id}.sha256") as tmp:  # after the file: a case without it runs again
+            tmp.write_text(hashlib.sha256(file.read_bytes()).hexdigest() + "\n")
         (cases / f"{case.id}.error.json").unlink(missing_ok=True)
         return {"case_id": case.id, **case.changes, "status": "done", **summary_columns(peaks)}
     except Exception as exc:  # a failing case is recorded and does not stop the others
+        if _closing():  # the sweep was interrupted and its worker is going: not the case's failure
+            raise
         error = f"{type(exc).__name__}: {exc}"
         results.write_json({"case": case.changes, "error": error, "traceback": traceback.format_exc()},
                            cases / f"{case.id}.error.json")
         return {"case_id": case.id, **case.changes, "status": "failed", "error": error}
 
 
-def finished_row(directory: Path, case: Case) -> dict | None:
-    """The summary row of a finished case from its file, or None: missing, or not whole (cut short by a
-    kill, or another case's), in which case it is removed, so the case runs again."""
+def _closing() -> bool:
+    """Whether this process is a Dask worker that is shutting down."""
+    try:
+        from distributed import get_worker
+        from distributed.core import Status
+
+        return get_worker().status != Status.running
+    except (ImportError, ValueError):  # not on a worker
+        return False
+
+
+def finished_row(directory: Path, case: Case, key: str) -> dict | None:
+    """The summary row of a finished case from its file, or None: missing, damaged (its bytes do not match the
+    checksum beside it, or it has none), not whole (cut short by a kill), another case's or another sweep's; in
+    which case it is removed, so the case runs again."""
     import xarray as xr
 
     path = directory / "cases" / f"{case.id}.nc"
+    checksum = path.with_suffix(".sha256")
     if not path.exists():
         return None
     try:
+        if checksum.read_text().strip() != hashlib.sha256(path.read_bytes()).hexdigest():
+            raise ValueError("its bytes do not match its checksum")
         with xr.open_dataset(path, engine="h5netcdf") as ds:
-            if ds.attrs.get("case_id") != case.id:
-                raise ValueError("another case's file")
+            if ds.attrs.get("case_id") != case.id or ds.attrs.get("sweep") != key:
+                raise ValueError("another case's or another sweep's file")
             peaks = json.loads(ds.attrs["summary"])
-    except Exception:  # noqa: BLE001 - any unreadable file is run again
-        print(f"vtsgen sweep: {path} is not a whole case file: the case runs again", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is run again
+        reason = exc.strerror if isinstance(exc, OSError) else exc
+        print(f"vtsgen sweep: {path} is not a whole case file of this sweep ({reason}): the case runs again",
+              file=sys.stderr)
         path.unlink(missing_ok=True)
+        checksum.unlink(missing_ok=True)
         return None
     return {"case_id": case.id, **case.changes, "status": "done", **summary_columns(peaks)}
 
@@ -180,8 +228,11 @@ def failed_row(directory: Path, case: Case) -> dict | None:
 
 
 def sweep(scenario, vary: list[str], out: str | Path, *, seeds: int | None = None, scheduler: str | None = None,
-          workers: int | None = None, progress: bool = True) -> Path:
-    """Run every unfinished case of the grid on Dask; returns the path of summary.csv."""
+          workers: int | None = None, progress: bool = True, restart: bool = False) -> Path:
+    """Run every unfinished case of the grid on Dask; returns the path of summary.csv. ``restart``: first remove
+    the cases, the summary and the manifest of the sweep ``out`` holds."""
+    import logging
+
     from dask.distributed import Client, LocalCluster, as_completed
 
     from modelgen import progress as progress_module
@@ -191,17 +242,23 @@ def sweep(scenario, vary: list[str], out: str | Path, *, seeds: int | None = Non
                                                "give the number of local worker processes, e.g. --workers 2")])
     sc = scenario_module.load(scenario)
     grid, cases = parse_vary(vary, sc, seeds)
-    client = _connect(Client, LocalCluster, scheduler, workers)  # before anything is written
     out = Path(out)
+    ident = identity(sc)
+    if not restart:
+        _same_sweep(out, ident)
+    client = _connect(Client, LocalCluster, scheduler, workers)  # before anything is written
+    if restart:
+        _clear(out)
     (out / "cases").mkdir(parents=True, exist_ok=True)
     remove_stale(out / "cases", "*")  # the temporary files of workers killed while writing
-    rows = {case.id: finished_row(out, case) or failed_row(out, case) for case in cases}  # a resumed sweep's rows
+    key = ident["key"]
+    rows = {case.id: finished_row(out, case, key) or failed_row(out, case) for case in cases}  # a resumed sweep's rows
     todo = [case for case in cases if rows[case.id] is None or rows[case.id]["status"] != "done"]
-    results.write_json(_manifest(sc, grid, cases), out / "manifest.json")
+    results.write_json(_manifest(sc, grid, cases, ident), out / "manifest.json")
     print(f"dask dashboard: {client.dashboard_link}", file=sys.stderr)
     try:
-        futures = [client.submit(run_case, sc.data, sc.source, str(sc.base_dir), case, str(out), key=f"case-{case.id}",
-                                 pure=False) for case in todo]
+        futures = [client.submit(run_case, sc.data, sc.source, str(sc.base_dir), case, str(out), key,
+                                 key=f"case-{case.id}", pure=False) for case in todo]
         with progress_module.enabled(progress), progress_module.bar(len(cases), "case", "sweep") as bar:
             bar.update(len(cases) - len(todo))
             written = time.monotonic()
@@ -212,11 +269,23 @@ def sweep(scenario, vary: list[str], out: str | Path, *, seeds: int | None = Non
                 if time.monotonic() - written > SUMMARY_INTERVAL:  # the file at most once a second: a constant cost a case
                     write_summary(out, grid, cases, rows)
                     written = time.monotonic()
+    except KeyboardInterrupt:  # Ctrl-C: the finished cases are kept, the interrupted ones are nothing
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)  # the cluster's shutdown, not the user's concern
+        interrupted = True
+    else:
+        interrupted = False
     finally:
         cluster = client.cluster if scheduler is None else None
         client.close()
         if cluster is not None:
             cluster.close()
+    if interrupted:  # the local workers are gone now: what they finished is on disk, what they left half is removed
+        remove_stale(out / "cases", "*")
+        rows = {case.id: finished_row(out, case, key) or failed_row(out, case) for case in cases}
+        write_summary(out, grid, cases, rows)
+        done = sum(1 for r in rows.values() if r is not None and r["status"] == "done")
+        raise Interrupted(f"interrupted; {done} of {len(cases)} cases finished, kept in {out}; the same command "
+                          "runs the others")
     return write_summary(out, grid, cases, rows)
 
 
@@ -225,7 +294,19 @@ CONNECT_TIMEOUT = "5s"  # to reach a given scheduler
 
 def _connect(Client, LocalCluster, scheduler, workers):
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True, dashboard_address=":0")
+        import logging
+        import signal
+        import threading
+
+        # the worker processes start with Ctrl-C ignored (a terminal sends it to them too): the client stops them
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   silence_logs=logging.ERROR)  # the workers' warnings (a worker restarted...) are Dask's
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
         return Client(cluster)
     try:
         return Client(scheduler, timeout=CONNECT_TIMEOUT)
@@ -234,12 +315,38 @@ def _connect(Client, LocalCluster, scheduler, workers):
                                                   "start one (dask scheduler), or leave --scheduler out to run locally")])
 
 
-def _manifest(sc, grid, cases) -> dict:
+def _same_sweep(out: Path, ident: dict) -> None:
+    """Refuse a folder that holds a sweep of another identity (or case files of an unknown one)."""
+    manifest, cases = out / "manifest.json", out / "cases"
+    if not manifest.exists() and not (cases.is_dir() and any(cases.iterdir())):
+        return  # a new sweep
+    try:
+        old = json.loads(manifest.read_text(encoding="utf-8"))["identity"]
+    except (OSError, ValueError, KeyError, TypeError):
+        old = {}
+    if old.get("key") == ident["key"]:
+        return
+    differs = [name for name in ("scenario", "vehicle_modules", "profile", "vtsgen") if old.get(name) != ident[name]]
+    raise InputError(str(out), [Problem("--out", f"holds a sweep of another scenario (its {', '.join(differs)} "
+                                        "differ)" if old else "holds case files of a sweep without a manifest",
+                                        "use a new --out, or --restart to remove its cases and run them anew")])
+
+
+def _clear(out: Path) -> None:
+    """What a sweep writes in ``out``, removed: its case files, checksums and errors, the summary and manifest."""
+    for pattern in ("*.nc", "*.sha256", "*.error.json"):
+        for file in (out / "cases").glob(pattern):
+            file.unlink()
+    for name in ("summary.csv", "manifest.json"):
+        (out / name).unlink(missing_ok=True)
+
+
+def _manifest(sc, grid, cases, ident) -> dict:
     from importlib.metadata import version as package_version
 
     from modelgen import version
 
-    return {"scenario": sc.text, "source": sc.source, "grid": grid,
+    return {"scenario": sc.text, "source": sc.source, "grid": grid, "identity": ident,
             "cases": {case.id: case.changes for case in cases},
             "versions": {"vtsgen": version(), **{p: package_version(p) for p in ("numpy", "scipy", "xarray", "dask",
                                                                                   "distributed")}}}

@@ -85,7 +85,7 @@ def _committed(name: str, backend: str) -> ModuleType:
     elif not intact(data):
         raise InputError(str(file), [Problem("", "does not match its checksum (edited, cut or emptied)",
                                              "generate it again: vtsgen generate <its topology file>")])
-    return importlib.import_module(f"generated.{name}_{backend}")
+    return _stamped(importlib.import_module(f"generated.{name}_{backend}"), data)
 
 
 def _from_file(path: Path, backend: str) -> ModuleType:
@@ -93,18 +93,20 @@ def _from_file(path: Path, backend: str) -> ModuleType:
     folder = cache_dir() / generator_fingerprint() / topo.sha256
     file = folder / f"{topo.name}_{backend}.py"
     present = file.exists()
-    if not present or not intact(file.read_bytes()):
+    own = f"TOPOLOGY_SHA256 = {topo.sha256!r}".encode()
+    if not present or not (intact(data := file.read_bytes()) and own in data):
         from modelgen import derivation, emit
 
         if present:
-            notice(f"the cached module {file} did not match its checksum: generated again")
+            notice(f"the cached module {file} did not match its checksum or its key (edited, cut, or another "
+                   "topology's): generated again")
         try:
             with immediate():  # a cache, not an output of the command: in place at once
                 emit.write(folder, emit.generate(derivation.derive(topo)))
         except OSError as exc:
             raise InputError("VTSGEN_CACHE", [Problem("", f"cannot write the vehicle cache {folder} ({exc.strerror})",
                                                       "set VTSGEN_CACHE to a folder you can write to")]) from None
-    return _import(file, f"_vtsgen_cache_{topo.sha256[:16]}_{topo.name}_{backend}")
+    return _stamped(_import(file, f"_vtsgen_cache_{topo.sha256[:16]}_{topo.name}_{backend}"), file.read_bytes())
 
 
 def generator_fingerprint() -> str:
@@ -118,6 +120,16 @@ def generator_fingerprint() -> str:
     for source in [*(root / s for s in sources), *sorted((root / "templates").glob("*.j2"))]:
         digest.update(source.name.encode() + b"\0" + source.read_bytes())
     return f"{version()}-{digest.hexdigest()[:12]}"
+
+
+def _stamped(module: ModuleType, data: bytes) -> ModuleType:
+    """The module with MODULE_SHA256, the hash of the bytes it was imported from (set at its first import), which
+    every result names (README, "What is checked")."""
+    import hashlib
+
+    if not hasattr(module, "MODULE_SHA256"):
+        module.MODULE_SHA256 = hashlib.sha256(data).hexdigest()
+    return module
 
 
 def _import(file: Path, name: str) -> ModuleType:

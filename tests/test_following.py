@@ -2,8 +2,6 @@
 the following track against one long section (beam over a random profile, FE line with a soft zone), the
 energy carried across the shifts, 5 s Sperling records over a long run, sensitivities and sweeps, bad input."""
 
-import copy
-
 import numpy as np
 import pytest
 

@@ -103,12 +103,48 @@ def test_an_edited_or_cut_cached_module_is_generated_again(tmp_path):
     module = vehicles.load(str(topo))
     file = Path(module.__file__)
     mass = float(module.DEFAULTS[0])
-    for damage in (lambda t: t.replace(repr(mass), repr(2 * mass), 1), lambda t: t[: len(t) // 2], lambda t: ""):
+    other = tmp_path / "heavy.toml"  # another topology of the same name: its module, intact, under this one's key
+    other.write_text(topo.read_text().replace(f"mass = {mass}", f"mass = {2 * mass}", 1))
+    foreign = Path(vehicles.load(str(other)).__file__).read_text()
+    assert foreign != file.read_text()
+    for damage in (lambda t: t.replace(repr(mass), repr(2 * mass), 1), lambda t: t[: len(t) // 2], lambda t: "",
+                   lambda t: foreign):
         file.write_text(damage(file.read_text()))
         run = subprocess.run([sys.executable, "-c", f"from runtime import vehicles; m = vehicles.load({str(topo)!r}); "
                               "print(m.DEFAULTS[0])"], capture_output=True, text=True)
         assert run.returncode == 0, run.stderr
-        assert float(run.stdout) == mass and "did not match its checksum: generated again" in run.stderr
+        assert float(run.stdout) == mass and "did not match its checksum or its key" in run.stderr
+
+
+def test_a_result_names_the_bytes_of_the_module_it_ran(tmp_path):
+    """A deliberate edit with its checksum line recomputed is used (the trust model: README, "What is checked"),
+    and the results say so: their module hash is that of the edited bytes, not the generated module's."""
+    import hashlib
+    import json
+
+    from modelgen.checksum import checksummed
+
+    topo = tmp_path / "wagon.toml"
+    topo.write_text((ROOT / "modelgen/vehicles/two_axle_wagon.toml").read_text().replace('"two_axle_wagon"', '"wagon"'))
+    path = tmp_path / "s.toml"
+    path.write_text(short(**{'vehicles = ["china_star_power_car", "double_deck_coach"]': 'vehicles = ["wagon.toml"]',
+                             "start = 0.0": "start = 100.0"}))
+
+    def run():
+        done = subprocess.run([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--summary",
+                               str(tmp_path / "s.json")], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        out = json.loads((tmp_path / "s.json").read_text())
+        return out["vehicle_modules"]["wagon"], out["peak_wheel_unloading_rate"], done.stdout
+
+    generated, load, text = run()
+    [file] = (tmp_path / "cache").glob("*/*/wagon_numpy.py")  # the module the run imported
+    assert generated == hashlib.sha256(file.read_bytes()).hexdigest() and f"wagon {generated[:16]}" in text
+    body = file.read_text().split("\n", 1)[1]
+    assert "GRAVITY = 9.81" in body
+    file.write_text(checksummed(body.replace("GRAVITY = 9.81", "GRAVITY = 19.62")))
+    edited, edited_load, _ = run()
+    assert edited == hashlib.sha256(file.read_bytes()).hexdigest() != generated and edited_load != load
 
 
 def test_an_edited_committed_bundled_module_is_not_used(tmp_path, monkeypatch):
@@ -283,21 +319,46 @@ def test_a_truncated_case_file_runs_again_and_a_finished_one_does_not(tmp_path, 
     path.write_text(short())
     sc = scenario.load(path)
     _, cases = sweep.parse_vary(["train.speed_kmh=200,250"], sc, None)
+    key = sweep.identity(sc)["key"]
     out = tmp_path / "out"
     (out / "cases").mkdir(parents=True)
-    first = sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out))
+    first = sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key)
     assert first["status"] == "done"
     # a finished case is read back, not computed (Dask may hand it out again after a worker died)
     import runtime.simulation
 
-    monkeypatch.setattr(runtime.simulation, "simulate", lambda *a, **k: pytest.fail("computed twice"))
-    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out)) == first
-    monkeypatch.undo()
+    with monkeypatch.context() as m:
+        m.setattr(runtime.simulation, "simulate", lambda *a, **k: pytest.fail("computed twice"))
+        assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key) == first
     # a truncated one is not finished: it runs again
     file = out / "cases" / f"{cases[0].id}.nc"
     file.write_bytes(file.read_bytes()[:1000])
-    assert sweep.finished_row(out, cases[0]) is None and not file.exists()
-    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out)) == first
+    assert sweep.finished_row(out, cases[0], key) is None and not file.exists()
+    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key) == first
+
+
+def test_a_damaged_case_file_or_another_sweeps_runs_again(tmp_path, capsys):
+    """64 flipped bytes in the middle of a case file (it may still open, with garbage in its arrays) fail its checksum;
+    a whole case file of another sweep (another identity) is not this sweep's: both run again, and the row is
+    the one the case gives."""
+    path = tmp_path / "s.toml"
+    path.write_text(short())
+    sc = scenario.load(path)
+    _, cases = sweep.parse_vary(["train.speed_kmh=200,250"], sc, None)
+    key = sweep.identity(sc)["key"]
+    out = tmp_path / "out"
+    (out / "cases").mkdir(parents=True)
+    first = sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key)
+    file = out / "cases" / f"{cases[0].id}.nc"
+    data = bytearray(file.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 64] = bytes(b ^ 0xFF for b in data[middle:middle + 64])
+    file.write_bytes(bytes(data))
+    assert sweep.finished_row(out, cases[0], key) is None and not file.exists()
+    assert "do not match its checksum): the case runs again" in capsys.readouterr().err
+    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key) == first
+    assert sweep.finished_row(out, cases[0], "another sweep") is None and not file.exists()
+    assert "another sweep's file" in capsys.readouterr().err
 
 
 # --- outputs that would clobber inputs, all-or-nothing renames, permissions, full disks, Ctrl-C ----------------

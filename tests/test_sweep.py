@@ -1,7 +1,9 @@
 """Sweeps on real Dask processes on loopback: same results as one by one, worker and client kills."""
 
 import csv
+import io
 import json
+import math
 import os
 import signal
 import subprocess
@@ -189,7 +191,85 @@ def test_a_client_killed_with_sigkill_resumes(tmp_path):
     assert len(found) == 6 and len({r["case_id"] for r in found}) == 6 and {r["status"] for r in found} == {"done"}
     for name, mtime in done_before.items():  # finished cases were skipped, not run again
         assert (out / "cases" / name).stat().st_mtime_ns == mtime
-    assert sorted(p.name for p in (out / "cases").iterdir()) == sorted(p.name for p in finished(out))
+    names = sorted(p.name for p in finished(out))  # each case file with its checksum, nothing else
+    assert sorted(p.name for p in (out / "cases").iterdir()) == sorted(names + [n[:-3] + ".sha256" for n in names])
+
+
+def test_ctrl_c_keeps_the_finished_cases_and_records_no_interrupted_one(tmp_path):
+    """SIGINT to the sweep's process group (a terminal's Ctrl-C reaches the client and its workers): one line, exit
+    130; the finished cases are kept and in summary.csv, the interrupted ones are not recorded as failed, no
+    temporary file is left, and the same command runs the rest."""
+    path = tmp_path / "slow.toml"
+    path.write_text(SCENARIO.format(duration=1.2))
+    out = tmp_path / "out"
+    first = vtsgen("sweep", str(path), *VARY, "--out", str(out), "--workers", "2", "--quiet")
+    try:
+        wait_for_cases(out, 1, first)
+        os.killpg(first.pid, signal.SIGINT)
+        _, err = first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+    lines = [line for line in err.splitlines() if not line.startswith("dask dashboard:")]
+    assert first.returncode == 130 and "Traceback" not in err
+    done = len(finished(out))
+    assert lines[0] == f"vtsgen sweep: interrupted; {done} of 6 cases finished, kept in {out}; the same command " \
+                       "runs the others", err
+    found = rows(out)
+    assert len(found) == done and {r["status"] for r in found} == {"done"}
+    assert not list((out / "cases").glob("*.error.json")) and not list(out.rglob(".*"))
+    second = vtsgen("sweep", str(path), *VARY, "--out", str(out), "--workers", "2", "--quiet")
+    _, err = second.communicate(timeout=300)
+    assert second.returncode == 0, err
+    assert len(rows(out)) == 6 and {r["status"] for r in rows(out)} == {"done"}
+
+
+def test_a_changed_scenario_is_refused_until_restarted(tmp_path, cluster, capsys, monkeypatch):
+    """A sweep's folder holds one sweep: the same command after the scenario's amplitude changed, or its profile
+    file's content, is refused with exit 2 and nothing changed; --restart runs the cases anew. The identity covers
+    the vehicle modules' bytes too."""
+    from runtime.cli import main
+
+    path, profile = tmp_path / "s.toml", tmp_path / "profile.csv"
+    path.write_text(SCENARIO.format(duration=0.3))
+    out = tmp_path / "out"
+    command = ["sweep", str(path), "--vary", "train.speed_kmh=150,200", "--out", str(out), "--scheduler", cluster,
+               "--quiet"]
+    assert main(command) == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    path.write_text(SCENARIO.format(duration=0.3).replace("amplitude = 0.001", "amplitude = 0.004"))
+    capsys.readouterr()
+    assert main(command) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: --out: holds a sweep of another scenario (its scenario differ)" in err and "--restart" in err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert main([*command, "--restart"]) == 0
+    new = {r["train.speed_kmh"]: r for r in rows(out)}
+    column = "peak_wheel_unloading_rate[0:bogies[0].wheelsets[0]]"
+    assert float(new["150"][column]) > 2 * float(rows_of(before, out)["150"][column])  # four times the amplitude
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["identity"]["scenario"]["irregularity"]["amplitude"] == 0.004
+    # a measured profile: its content is part of the identity
+    def measured(amplitude):
+        profile.write_text("x,z\n" + "".join(f"{0.1 * i - 30:.1f},{amplitude * math.sin(0.1 * i):.6g}\n" for i in range(801)))
+
+    measured(0.001)
+    path.write_text(SCENARIO.format(duration=0.3).replace('kind = "harmonic"\namplitude = 0.001\nwavelength = 10.0',
+                                                          'kind = "file"\nfile = "profile.csv"'))
+    assert main([*command, "--restart"]) == 0
+    measured(0.002)
+    capsys.readouterr()
+    assert main(command) == 2 and "(its profile differ)" in capsys.readouterr().err
+    # and the bytes of a vehicle module
+    sc = scenario.load(path)
+    key = sweep.identity(sc)["key"]
+    monkeypatch.setattr(sc.modules[0], "MODULE_SHA256", "0" * 64)
+    assert sweep.identity(sc)["key"] != key
+
+
+def rows_of(files: dict, out) -> dict:
+    """The summary rows, by speed, of a folder's files as read before."""
+    return {r["train.speed_kmh"]: r for r in csv.DictReader(io.StringIO(files[out / "summary.csv"].decode()))}
 
 
 def test_a_failing_case_is_recorded_and_the_others_finish(scenario_file, tmp_path, monkeypatch):

@@ -463,3 +463,25 @@ def test_subgrade_stress_carries_the_wheel_loads(tmp_path, monkeypatch):
     modal_only = ds.modal_coordinate[-1].values @ track.continuum_shapes(cut, np.full_like(cut, 1.0))[1]
     modal_carried = np.sum((modal_only[1:] + modal_only[:-1]) / 2 * np.diff(cut)) * SMALL_FE["width"]
     assert abs(modal_carried - load) > 3 * abs(carried - load)  # here the 40 modes carry about 91 %
+
+
+def test_the_mode_cache_serves_only_the_track_it_was_solved_for(cache):
+    """Another track's file copied under this track's name, or a 6-mode file relabelled as this 12-mode track's,
+    is not used: a warning names the file, the modes are solved again and are this track's."""
+    import shutil
+
+    few, many = build(table(modes=6)), build(table(modes=12))
+    omega_few = few.omega.copy()
+    truth = build(table(modes=12)).omega.copy()  # solved and cached
+    many.cache_file.unlink()
+    shutil.copy(few.cache_file, many.cache_file)  # another track's file under this name
+    with pytest.warns(UserWarning, match="holds another track definition: solved again"):
+        assert np.array_equal(build(table(modes=12)).omega, truth)
+    with np.load(few.cache_file) as data:  # the 6 modes, with this track's key and definition
+        arrays = {k: data[k] for k in data.files}
+    arrays.update(_key=np.array(many.sha256), _definition=np.array(many.definition))
+    with open(many.cache_file, "wb") as f:
+        np.savez(f, **arrays)
+    with pytest.warns(UserWarning, match=r"holds omega of shape \(6,\), not \(12,\)"):
+        assert np.array_equal(build(table(modes=12)).omega, truth)
+    assert np.array_equal(build(table(modes=6)).omega, omega_few)  # its own file still serves it

@@ -50,7 +50,7 @@ from runtime.tracks.fe.assembly import beam
 from runtime.tracks.fe.mesh import hermite, rail_rows, subdivide
 from runtime.tracks.rail import HermiteRail
 
-FORMAT = "vtsgen-ballasted-1"  # part of the hash: change it when the model or the stored arrays change
+FORMAT = "vtsgen-ballasted-2"  # part of the hash: change it when the model or the stored arrays change
 ZONE_KEYS = {"pads.stiffness": "N/m", "pads.damping": "N s/m", "ballast.mass": "kg", "ballast.stiffness": "N/m",
              "ballast.damping": "N s/m", "ballast.shear_stiffness": "N/m", "ballast.shear_damping": "N s/m",
              "subgrade.stiffness": "N/m", "subgrade.damping": "N s/m"}
@@ -84,11 +84,15 @@ class BallastedTrack(HermiteRail):
     # --- identity and layout -------------------------------------------------------------------------
 
     @cached_property
-    def sha256(self) -> str:
+    def definition(self) -> str:
+        """The whole track definition as canonical JSON, kept in its cache files (runtime/tracks/fe/cache.py)."""
         data = asdict(self)
         del data["source"]
-        text = json.dumps({"format": FORMAT, "track": data}, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()
+        return json.dumps({"format": FORMAT, "track": data}, sort_keys=True, separators=(",", ":"))
+
+    @cached_property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.definition.encode()).hexdigest()
 
     @cached_property
     def sleepers(self) -> np.ndarray:
@@ -168,7 +172,8 @@ class BallastedTrack(HermiteRail):
     @cached_property
     def eigen(self) -> tuple[np.ndarray, np.ndarray]:
         """(omega (N,), mass-normalised mode vectors over all DOFs (N, ndof)), from the cache or solved."""
-        data = cache.cached(self.sha256, "ballasted-modes", self._solve_modes)
+        data = cache.cached(self, "ballasted-modes", self._solve_modes, {"omega": (self.modes,),
+                                                                         "vectors": (self.modes, self.ndof)})
         return data["omega"], data["vectors"]
 
     def _solve_modes(self) -> dict:
@@ -210,7 +215,8 @@ class BallastedTrack(HermiteRail):
             out[np.ix_(self.free, self.free[rail])] = self.factor.solve(rhs)
             return {"flexibility": out}
 
-        return cache.cached(self.sha256, "ballasted-flexibility", solve)["flexibility"]
+        return cache.cached(self, "ballasted-flexibility", solve,
+                            {"flexibility": (self.ndof, 2 * len(self.rail_x))})["flexibility"]
 
     @cached_property
     def rail_residual(self) -> np.ndarray:

@@ -52,7 +52,9 @@ def factor(track):
 
 def eigen(track) -> tuple[np.ndarray, np.ndarray]:
     """(omega (N,), mass-normalised mode vectors over all DOFs (N, ndof)), from the cache or solved."""
-    data = cache.cached(track.sha256, "modes", lambda: _solve_modes(track))
+    ndof = track.mesh.ndof
+    data = cache.cached(track, "modes", lambda: _solve_modes(track), {"omega": (track.modes,),
+                                                                      "vectors": (track.modes, ndof)})
     return data["omega"], data["vectors"]
 
 
@@ -125,7 +127,9 @@ def damping_ratio(track) -> np.ndarray:
 
 def rail_flexibility(track) -> np.ndarray:
     """K^-1 restricted to the rail DOFs, (2 n_rail, 2 n_rail), zero where held; from the cache or solved."""
-    return cache.cached(track.sha256, "flexibility", lambda: _solve_rail_flexibility(track))["flexibility"]
+    rail = track.mesh.ndof - track.mesh.nc
+    return cache.cached(track, "flexibility", lambda: _solve_rail_flexibility(track),
+                        {"flexibility": (rail, rail)})["flexibility"]
 
 
 def _solve_rail_flexibility(track) -> dict:

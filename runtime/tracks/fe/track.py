@@ -67,12 +67,16 @@ class FETrack(HermiteRail):
     # --- identity ---------------------------------------------------------------------------------
 
     @cached_property
-    def sha256(self) -> str:
-        """Hash of the whole track definition (every key), the name of its cache files."""
+    def definition(self) -> str:
+        """The whole track definition (every key) as canonical JSON, kept in its cache files."""
         data = asdict(self)
         del data["source"]
-        text = json.dumps({"format": cache.FORMAT, "track": data}, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()
+        return json.dumps({"format": cache.FORMAT, "track": data}, sort_keys=True, separators=(",", ":"))
+
+    @cached_property
+    def sha256(self) -> str:
+        """Hash of the definition, the name of its cache files."""
+        return hashlib.sha256(self.definition.encode()).hexdigest()
 
     @property
     def cache_file(self) -> Path:
