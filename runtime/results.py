@@ -32,50 +32,57 @@ class Peaks:
     over every step (``every_step``, whatever [output] every keeps); summary() reads it, or runs one over the
     records of a Dataset that has none."""
 
-    def __init__(self, ds: xr.Dataset):
-        self.points = json.loads(ds.attrs["carbody_points"])
-        self.hertz = "contact_compression" in ds
-        nv, nw, n_points = ds.sizes["vehicle"], ds.sizes["wheel"], len(self.points)
-        self.peak = {"acc": np.full(nv, -np.inf), "point": np.full((nv, n_points), -np.inf),
-                     "unloading": np.full(nw, -np.inf), "rail": np.full(ds.sizes["probe"], -np.inf)}
-        if "subgrade_deflection" in ds:
-            self.peak["subgrade_d"], self.peak["subgrade_s"] = (np.full(ds.sizes["point"], -np.inf) for _ in range(2))
-        if "sleeper_displacement" in ds:
+    SIGNALS = ("carbody_acceleration", "carbody_pitch_acceleration", "wheel_load", "wheel_unloading_rate",
+               "rail_deflection", "in_window_wheel", "in_window_vehicle", "in_window_probe", "wheel_start_position")
+
+    def __init__(self, first, points, speed: float):
+        """``first``: a block of the signals (name -> array, as in the results), ``points``: the car-body points'
+        offsets (m), ``speed`` (m/s)."""
+        self.points = list(points)
+        self.hertz = "contact_compression" in first
+        nv, nw = first["carbody_acceleration"].shape[1], first["wheel_load"].shape[1]
+        self.peak = {"acc": np.full(nv, -np.inf), "point": np.full((nv, len(self.points)), -np.inf),
+                     "unloading": np.full(nw, -np.inf), "rail": np.full(first["rail_deflection"].shape[1], -np.inf)}
+        if "subgrade_deflection" in first:
+            self.peak["subgrade_d"], self.peak["subgrade_s"] = (
+                np.full(first["subgrade_deflection"].shape[1], -np.inf) for _ in range(2))
+        if "sleeper_displacement" in first:
             self.peak["sleeper"], self.peak["ballast"], self.peak["force"] = (
-                np.full(ds.sizes["sleeper_probe"], -np.inf) for _ in range(3))
+                np.full(first["sleeper_displacement"].shape[1], -np.inf) for _ in range(3))
         self.lost = {"inside": np.zeros(nw, dtype=np.int64), "outside": np.zeros(nw, dtype=np.int64)}
         self.onset = {}  # wheel index: (time, position, inside the window)
-        self.x0, self.speed = ds.wheel_start_position.values, float(ds.attrs["speed"])
+        self.x0, self.speed = np.asarray(first["wheel_start_position"]), float(speed)
 
-    def update(self, b: xr.Dataset) -> None:
+    def update(self, b, time: np.ndarray) -> None:
+        """Take in a block of the signals (name -> array) at ``time`` (s)."""
         from runtime import indices
 
         def masked_max(values, mask):
             return np.where(mask, values, -np.inf).max(axis=0) if len(values) else -np.inf
 
         peak = self.peak
-        in_vehicle, in_wheel = b.in_window_vehicle.values == 1, b.in_window_wheel.values == 1
-        in_probe = b.in_window_probe.values[:, None] == 1
-        acc, pitch = b.carbody_acceleration.values, b.carbody_pitch_acceleration.values
+        in_vehicle, in_wheel = b["in_window_vehicle"] == 1, b["in_window_wheel"] == 1
+        in_probe = b["in_window_probe"][:, None] == 1
+        acc, pitch = b["carbody_acceleration"], b["carbody_pitch_acceleration"]
         peak["acc"] = np.maximum(peak["acc"], masked_max(np.abs(acc), in_vehicle))
         for j, offset in enumerate(self.points):
             a_p = np.abs(indices.carbody_point_acceleration(acc, pitch, offset))
             peak["point"][:, j] = np.maximum(peak["point"][:, j], masked_max(a_p, in_vehicle))
-        peak["unloading"] = np.maximum(peak["unloading"], masked_max(b.wheel_unloading_rate.values, in_wheel))
-        peak["rail"] = np.maximum(peak["rail"], masked_max(b.rail_deflection.values, in_probe))
+        peak["unloading"] = np.maximum(peak["unloading"], masked_max(b["wheel_unloading_rate"], in_wheel))
+        peak["rail"] = np.maximum(peak["rail"], masked_max(b["rail_deflection"], in_probe))
         for key, name, signed in (("sleeper", "sleeper_displacement", True), ("ballast", "ballast_acceleration", False),
                                   ("force", "subgrade_force", True), ("subgrade_d", "subgrade_deflection", True),
                                   ("subgrade_s", "subgrade_stress", True)):
             if key in peak:
-                values = b[name].values if signed else np.abs(b[name].values)
+                values = b[name] if signed else np.abs(b[name])
                 peak[key] = np.maximum(peak[key], masked_max(values, in_probe))
-        lost = (b.contact_compression.values <= 0) if self.hertz else (b.wheel_load.values < 0)
+        lost = (b["contact_compression"] <= 0) if self.hertz else (b["wheel_load"] < 0)
         self.lost["inside"] += (lost & in_wheel).sum(axis=0)
         self.lost["outside"] += (lost & ~in_wheel).sum(axis=0)
         for w in np.flatnonzero(lost.any(axis=0)):
             if w not in self.onset:
                 i = int(np.argmax(lost[:, w]))
-                t = float(b.time.values[i])
+                t = float(time[i])
                 self.onset[int(w)] = (t, float(self.x0[w] + self.speed * t), bool(in_wheel[i, w]))
 
     def state(self) -> dict:
@@ -115,9 +122,14 @@ def summary(ds: xr.Dataset) -> dict:
         peak, lost, onset = Peaks.read(json.loads(ds.attrs["every_step"]))
         per_sample = step  # s a counted sample stands for
     else:
-        peaks = Peaks(ds)
+        names = [n for n in (*Peaks.SIGNALS, "contact_compression", "sleeper_displacement", "ballast_acceleration",
+                             "subgrade_force", "subgrade_deflection", "subgrade_stress") if n in ds]
+        peaks = None
         for start in range(0, time.size, BLOCK_ROWS):
-            peaks.update(ds.isel(time=slice(start, start + BLOCK_ROWS)))
+            b = ds[names].isel(time=slice(start, start + BLOCK_ROWS))
+            block = {n: b[n].values for n in names}
+            peaks = peaks or Peaks(block, points, float(ds.attrs["speed"]))
+            peaks.update(block, b.time.values)
         peak, lost, onset = peaks.peak, peaks.lost, peaks.onset
         per_sample = sample
     tension, outside = lost["inside"], lost["outside"]

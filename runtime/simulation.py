@@ -126,9 +126,9 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
         def record(segment, rows, steps):  # every step into the peaks, every sc.every-th into the records
             nonlocal peaks
             full = _with_probes(sc, segment, rows, steps * sc.dt)
-            block = _dataset(sc, coupling.train, full, steps * sc.dt)
-            peaks = peaks or Peaks(block)
-            peaks.update(block)
+            block = {name: values for name, (_, values, _) in _variables(sc, coupling.train, full, steps * sc.dt).items()}
+            peaks = peaks or Peaks(block, sc.carbody_points, sc.speed)
+            peaks.update(block, steps * sc.dt)
             kept = steps % sc.every == 0
             sink.add(full if kept.all() else {key: value[kept] for key, value in full.items()})
 
@@ -276,75 +276,84 @@ class _Sink:
 def _dataset(sc, train, out, time) -> xr.Dataset:
     """The Dataset of a block of rows: u (vehicle DOFs, modal coordinates, residual deflections), acc, P, z, the
     signals at the probes and subgrade points, the segment's start."""
-    from runtime import window
-
     nq, N = len(train.dofs), len(sc.track.omega)
-    acc, P = out["acc"], out["P"]
-    modal = out["u"][:, nq:nq + N]
     vehicles = [f"{k}:{name}" for k, name in enumerate(m.NAME for m in sc.modules)]
-    x = train.x0[None, :] + train.speed * time[:, None]  # wheel positions (time, wheel)
-    owner = np.array([int(w.split(":", 1)[0]) for w in train.wheels])
-    inside = window.masks(sc.window, train.x0, train.speed, time, owner, len(vehicles))
-    flag = {"units": "1", "long_name": f"1 where the sample counts for the indices, window {sc.window.label}"}
-    ds = xr.Dataset(
-        {
-            "carbody_acceleration": (("time", "vehicle"), acc[:, train.carbody_dof], {"units": "m/s^2"}),
-            "carbody_pitch_acceleration": (("time", "vehicle"), acc[:, train.carbody_pitch_dof], {"units": "rad/s^2"}),
-            "wheel_load": (("time", "wheel"), P, {"units": "N", "long_name": "wheel-rail force, compression positive"}),
-            "wheel_unloading_rate": (("time", "wheel"), (train.static_load - P) / train.static_load,
-                                     {"units": "1", "long_name": "(P_static - P) / P_static"}),
-            "wheel_displacement": (("time", "wheel"), out["z"], {"units": "m", "long_name": "wheel displacement, "
-                                   "downward, from static equilibrium on rigid smooth rail"}),
-            "wheel_position": (("time", "wheel"), x, {"units": "m", "long_name": "wheel position, line coordinate"}),
-            "rail_deflection": (("time", "probe"), out["rail"], {"units": "m"}),
-            "displacement": (("time", "dof"), out["u"][:, :nq], {"units": "m or rad"}),
-            "modal_coordinate": (("time", "mode"), modal, {"units": "kg^0.5 m", "long_name": "modal coordinates of "
-                                 "the track" + (" segment in use" if sc.following is not None else "")}),
-            "in_window_wheel": (("time", "wheel"), inside.wheel.astype(np.int8), flag),
-            "in_window_vehicle": (("time", "vehicle"), inside.vehicle.astype(np.int8), flag),
-            "in_window_probe": (("time",), inside.probe.astype(np.int8), flag),
-            "static_wheel_load": (("wheel",), train.static_load, {"units": "N"}),
-            "wheel_start_position": (("wheel",), train.x0, {"units": "m", "long_name": "wheel position at t = 0"}),
-        },
-        coords={"time": ("time", time, {"units": "s"}), "vehicle": vehicles, "wheel": list(train.wheels),
-                "probe": ("probe", np.array(sc.probes, dtype=float), {"units": "m"}), "dof": list(train.dofs),
-                "mode": np.arange(1, N + 1)},
-        attrs={"scenario": sc.text, "vtsgen_version": version(), "formulation": sc.formulation,
-               "initial": sc.initial, "static_correction": int(sc.correction),
-               "contact": "compatibility" if sc.contact is None else "hertz",
-               "extent": "section" if sc.following is None else "following",
-               "window_start": sc.window.start, "window_end": sc.window.end, "window": sc.window.label,
-               "window_after": sc.window.after,
-               "speed": sc.speed, "dt": sc.dt, "every": sc.every, "sperling_window": sc.sperling_window,
-               "carbody_points": json.dumps(list(sc.carbody_points)),
-               "vehicle_models": json.dumps({m.NAME: m.TOPOLOGY_SHA256 for m in sc.modules}, sort_keys=True),
-               "vehicle_modules": json.dumps({m.NAME: m.MODULE_SHA256 for m in sc.modules}, sort_keys=True)},
-    )
+    coords = {"time": ("time", time, {"units": "s"}), "vehicle": vehicles, "wheel": list(train.wheels),
+              "probe": ("probe", np.array(sc.probes, dtype=float), {"units": "m"}), "dof": list(train.dofs),
+              "mode": np.arange(1, N + 1)}
+    if sc.sleeper_probes:
+        coords["sleeper_probe"] = ("sleeper_probe", np.array(sc.sleeper_probes), {"units": "m"})
+    if sc.subgrade_points:
+        coords["point"] = [f"x={a:g} m, depth={b:g} m" for a, b in sc.subgrade_points]
+    attrs = {"scenario": sc.text, "vtsgen_version": version(), "formulation": sc.formulation,
+             "initial": sc.initial, "static_correction": int(sc.correction),
+             "contact": "compatibility" if sc.contact is None else "hertz",
+             "extent": "section" if sc.following is None else "following",
+             "window_start": sc.window.start, "window_end": sc.window.end, "window": sc.window.label,
+             "window_after": sc.window.after,
+             "speed": sc.speed, "dt": sc.dt, "every": sc.every, "sperling_window": sc.sperling_window,
+             "carbody_points": json.dumps(list(sc.carbody_points)),
+             "vehicle_models": json.dumps({m.NAME: m.TOPOLOGY_SHA256 for m in sc.modules}, sort_keys=True),
+             "vehicle_modules": json.dumps({m.NAME: m.MODULE_SHA256 for m in sc.modules}, sort_keys=True)}
     if sc.following is not None:
         f = sc.following
-        ds["segment_start"] = (("time",), out["origin"], {"units": "m", "long_name": "line position of the start of "
-                               "the track segment in use"})
-        ds.attrs.update(segment_length=f.length, segment_margin=f.margin, segment_shift=f.shift)
+        attrs.update(segment_length=f.length, segment_margin=f.margin, segment_shift=f.shift)
     if sc.contact is not None:
-        ds["contact_compression"] = (("time", "wheel"), out["delta"], {"units": "m", "long_name": "compression of the "
-                                     "wheel-rail contact, <= 0 off the rail"})
-        ds.attrs.update(hertz_constant=sc.contact.constant, wheel_radius=sc.contact.wheel_radius)
+        attrs.update(hertz_constant=sc.contact.constant, wheel_radius=sc.contact.wheel_radius)
+    variables = _variables(sc, train, out, time)
+    variables["displacement"] = (("time", "dof"), out["u"][:, :nq], {"units": "m or rad"})
+    variables["modal_coordinate"] = (("time", "mode"), out["u"][:, nq:nq + N], {
+        "units": "kg^0.5 m", "long_name": "modal coordinates of the track" + (
+            " segment in use" if sc.following is not None else "")})
+    return xr.Dataset(variables, coords=coords, attrs=attrs)
+
+
+def _variables(sc, train, out, time) -> dict:
+    """The signals of a block of rows as (dims, values, attrs), all that runtime.results.Peaks reads."""
+    from runtime import window
+
+    acc, P = out["acc"], out["P"]
+    x = train.x0[None, :] + train.speed * time[:, None]  # wheel positions (time, wheel)
+    owner = np.array([int(w.split(":", 1)[0]) for w in train.wheels])
+    inside = window.masks(sc.window, train.x0, train.speed, time, owner, len(sc.modules))
+    flag = {"units": "1", "long_name": f"1 where the sample counts for the indices, window {sc.window.label}"}
+    variables = {
+        "carbody_acceleration": (("time", "vehicle"), acc[:, train.carbody_dof], {"units": "m/s^2"}),
+        "carbody_pitch_acceleration": (("time", "vehicle"), acc[:, train.carbody_pitch_dof], {"units": "rad/s^2"}),
+        "wheel_load": (("time", "wheel"), P, {"units": "N", "long_name": "wheel-rail force, compression positive"}),
+        "wheel_unloading_rate": (("time", "wheel"), (train.static_load - P) / train.static_load,
+                                 {"units": "1", "long_name": "(P_static - P) / P_static"}),
+        "wheel_displacement": (("time", "wheel"), out["z"], {"units": "m", "long_name": "wheel displacement, "
+                               "downward, from static equilibrium on rigid smooth rail"}),
+        "wheel_position": (("time", "wheel"), x, {"units": "m", "long_name": "wheel position, line coordinate"}),
+        "rail_deflection": (("time", "probe"), out["rail"], {"units": "m"}),
+        "in_window_wheel": (("time", "wheel"), inside.wheel.astype(np.int8), flag),
+        "in_window_vehicle": (("time", "vehicle"), inside.vehicle.astype(np.int8), flag),
+        "in_window_probe": (("time",), inside.probe.astype(np.int8), flag),
+        "static_wheel_load": (("wheel",), train.static_load, {"units": "N"}),
+        "wheel_start_position": (("wheel",), train.x0, {"units": "m", "long_name": "wheel position at t = 0"}),
+    }
+    if sc.following is not None:
+        variables["segment_start"] = (("time",), out["origin"], {"units": "m", "long_name": "line position of the "
+                                      "start of the track segment in use"})
+    if sc.contact is not None:
+        variables["contact_compression"] = (("time", "wheel"), out["delta"], {
+            "units": "m", "long_name": "compression of the wheel-rail contact, <= 0 off the rail"})
     if sc.sleeper_probes:
         note = "modes plus the static correction" if sc.correction else "the retained modes only"
-        ds["sleeper_displacement"] = (("time", "sleeper_probe"), out["sleeper"], {"units": "m", "note": note,
-                                      "long_name": "sleeper displacement, downward"})
-        ds["ballast_acceleration"] = (("time", "sleeper_probe"), out["ballast_acc"], {"units": "m/s^2", "note": "the modes",
-                                      "long_name": "acceleration of the ballast mass under the sleeper, downward"})
-        ds["subgrade_force"] = (("time", "sleeper_probe"), out["subgrade_force"], {
+        variables["sleeper_displacement"] = (("time", "sleeper_probe"), out["sleeper"], {
+            "units": "m", "note": note, "long_name": "sleeper displacement, downward"})
+        variables["ballast_acceleration"] = (("time", "sleeper_probe"), out["ballast_acc"], {
+            "units": "m/s^2", "note": "the modes", "long_name": "acceleration of the ballast mass under the sleeper, "
+            "downward"})
+        variables["subgrade_force"] = (("time", "sleeper_probe"), out["subgrade_force"], {
             "units": "N", "note": f"k_f y_b ({note}) + c_f y_b' (the modes)",
             "long_name": "force on the subgrade under the sleeper, downward (compression)"})
-        ds["sleeper_position"] = (("time", "sleeper_probe"), out["sleeper_position"], {
+        variables["sleeper_position"] = (("time", "sleeper_probe"), out["sleeper_position"], {
             "units": "m", "long_name": "line position of the sleeper nearest the probe (NaN: off the segment)"})
-        ds = ds.assign_coords(sleeper_probe=("sleeper_probe", np.array(sc.sleeper_probes), {"units": "m"}))
     if sc.subgrade_points:
         note = "modes plus the static correction" if sc.correction else "the retained modes only"
-        ds["subgrade_deflection"] = (("time", "point"), out["subgrade_d"], {"units": "m", "note": note})
-        ds["subgrade_stress"] = (("time", "point"), out["subgrade_s"],
-                                 {"units": "Pa", "long_name": "vertical stress, compression positive", "note": note})
-        ds = ds.assign_coords(point=[f"x={a:g} m, depth={b:g} m" for a, b in sc.subgrade_points])
-    return ds
+        variables["subgrade_deflection"] = (("time", "point"), out["subgrade_d"], {"units": "m", "note": note})
+        variables["subgrade_stress"] = (("time", "point"), out["subgrade_s"], {
+            "units": "Pa", "long_name": "vertical stress, compression positive", "note": note})
+    return variables

@@ -124,7 +124,8 @@ def test_seeds_plot_and_manifest(tmp_path, cluster, capsys):
 
 
 def finished(out):
-    return [p for p in (out / "cases").glob("*.nc") if not p.name.startswith(".")]
+    """The cases written whole: a case file with its checksum (a file without one is run again)."""
+    return [p for p in (out / "cases").glob("*.nc") if not p.name.startswith(".") and p.with_suffix(".sha256").exists()]
 
 
 def wait_for_cases(out, count, process, limit=120):
