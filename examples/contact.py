@@ -32,8 +32,9 @@ def main():
         load = ds.wheel_load.values[:, 0]
         summary = results.summary(ds)
         wheel = str(ds.wheel.values[0])
+        lost = "off the rail" if summary["contact"] == "hertz" else "in tension (P < 0: compatibility cannot lose contact)"
         print(f"{name}: leading wheelset, load {load.min() / 1e3:.0f} to {load.max() / 1e3:.0f} kN, "
-              f"contact lost (tension with compatibility) for {summary['contact_loss'][wheel] * 1e3:.1f} ms")
+              f"{lost} for {summary['contact_loss'][wheel] * 1e3:.1f} ms")
         axes[0].plot(x, load / 1e3, lw=0.9, label=name)
         if "contact_compression" in ds:
             axes[1].plot(x, ds.contact_compression.values[:, 0] * 1e6, lw=0.9, color="C1")

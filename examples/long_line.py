@@ -32,12 +32,12 @@ def main():
     zones = sc.following.zones
     x = ds.wheel_position.values
     owner = [int(str(w).split(":")[0]) for w in ds.wheel.values]
-    leads = [owner.index(k) for k in range(ds.sizes["vehicle"])]
+    leads = [owner.index(int(k)) for k in ds.carbody_vehicle.values]  # the leading wheel of each car body's vehicle
     fig = plt.figure(figsize=(11, 9), layout="constrained")
     grid = fig.add_gridspec(3, len(zones))
     line = fig.add_subplot(grid[0, :])
-    for k, vehicle in enumerate(ds.vehicle.values):
-        line.plot(x[:, leads[k]], ds.carbody_acceleration.values[:, k], lw=0.4, label=str(vehicle))
+    for k, body in enumerate(ds.carbody.values):
+        line.plot(x[:, leads[k]], ds.carbody_acceleration.values[:, k], lw=0.4, label=str(body))
     line.set(xlabel="line coordinate of the vehicle's leading wheel (m)", ylabel="car-body acceleration (m/s$^2$)")
     line.set_title(f"{sc.speed * 3.6:.0f} km/h on the following FE line over {sc.irregularity.label}; the indices "
                    f"count from t = {sc.window.after:.3g} s", fontsize=9)

@@ -149,27 +149,33 @@ class Limit:
     limit: float
     level: str
     source: str
+    graded: bool = False  # a level of a graded scale (the levels of one source, in increasing order)
 
 
 LIMITS = (
-    Limit("sperling_w", 2.5, "excellent", "GB 5599-85 grades for passenger cars"),
-    Limit("sperling_w", 2.75, "good", "GB 5599-85 grades for passenger cars"),
-    Limit("sperling_w", 3.0, "acceptable", "GB 5599-85 grades for passenger cars"),
+    Limit("sperling_w", 2.5, "excellent", "GB 5599-85 grades for passenger cars", graded=True),
+    Limit("sperling_w", 2.75, "good", "GB 5599-85 grades for passenger cars", graded=True),
+    Limit("sperling_w", 3.0, "acceptable", "GB 5599-85 grades for passenger cars", graded=True),
     Limit("carbody_acceleration_peak", 1.3, "limit", "TB 10621-2014"),
-    Limit("carbody_acceleration_peak", 1.0, "very good comfort", "EN 1990 Annex A2 (A2.4.4.3)"),
-    Limit("carbody_acceleration_peak", 1.3, "good comfort", "EN 1990 Annex A2 (A2.4.4.3)"),
-    Limit("carbody_acceleration_peak", 2.0, "acceptable comfort", "EN 1990 Annex A2 (A2.4.4.3)"),
+    Limit("carbody_acceleration_peak", 1.0, "very good comfort", "EN 1990 Annex A2 (A2.4.4.3)", graded=True),
+    Limit("carbody_acceleration_peak", 1.3, "good comfort", "EN 1990 Annex A2 (A2.4.4.3)", graded=True),
+    Limit("carbody_acceleration_peak", 2.0, "acceptable comfort", "EN 1990 Annex A2 (A2.4.4.3)", graded=True),
     Limit("wheel_unloading_rate_peak", 0.6, "limit", "TB 10621-2014"),
     Limit("wheel_unloading_rate_peak", 0.6, "allowable", "GB 5599-85"),
     Limit("wheel_unloading_rate_peak", 0.65, "danger", "GB 5599-85"),
     Limit("wheel_unloading_rate_peak", 0.8, "limit", "TB 10761-2013"),
 )
+SYMBOLS = {"sperling_w": "W", "carbody_acceleration_peak": "a"}  # in the text of a grade
 
 
 def assess(values: Mapping[str, float]) -> list[dict]:
-    """Rows {index, value, unit, limit, level, source, pass} for a summary: one per limit of each
-    given index (in the order of INDICES), one with limit, level, source and pass None for an index
-    without a quoted limit (docs/validation.md sec. 5 quotes none for wk_rms and rail_deflection_peak)."""
+    """Rows {index, value, unit, limit, level, source, pass, graded, grade} for a summary, in the order of INDICES:
+
+    - one per limit (``graded`` false): pass when value <= limit;
+    - one per graded scale (``graded`` true): ``grade`` the level reached (None beyond the last), ``level`` its text ("good (2.5 < W <= 2.75, GB 5599-85
+      ...)"), ``limit`` the scale's last level, so that only a value beyond every grade fails;
+    - one with limit, level, source and pass None for an index without a quoted limit (docs/validation.md
+      sec. 5 quotes none for wk_rms and rail_deflection_peak)."""
     unknown = set(values) - set(INDICES)
     if unknown:
         raise KeyError(f"unknown indices {sorted(unknown)}; known: {', '.join(INDICES)}")
@@ -180,11 +186,33 @@ def assess(values: Mapping[str, float]) -> list[dict]:
         value = float(values[name])
         row = {"index": name, "value": value, "unit": unit}
         limits = [lim for lim in LIMITS if lim.index == name]
-        rows += [{**row, "limit": lim.limit, "level": lim.level, "source": lim.source, "pass": bool(value <= lim.limit)}
-                 for lim in limits]
+        scales = {}
+        for lim in limits:
+            if lim.graded:
+                scales.setdefault(lim.source, []).append(lim)
+            else:
+                rows.append({**row, "limit": lim.limit, "level": lim.level, "source": lim.source,
+                             "pass": bool(value <= lim.limit), "graded": False, "grade": None})
+        for source, levels in scales.items():
+            rows.append({**row, **_grade(name, value, sorted(levels, key=lambda lim: lim.limit), source)})
         if not limits:
-            rows.append({**row, "limit": None, "level": None, "source": None, "pass": None})
+            rows.append({**row, "limit": None, "level": None, "source": None, "pass": None, "graded": False, "grade": None})
     return rows
+
+
+def _grade(name: str, value: float, levels: list[Limit], source: str) -> dict:
+    """The level of a graded scale that ``value`` reaches, as the fields of an assessment row."""
+    symbol, short = SYMBOLS.get(name, name), source.split(" grades", 1)[0]
+    last = levels[-1]
+    lower = None
+    for lim in levels:
+        if value <= lim.limit:
+            bounds = f"{symbol} <= {lim.limit:g}" if lower is None else f"{lower:g} < {symbol} <= {lim.limit:g}"
+            return {"limit": last.limit, "level": f"{lim.level} ({bounds}, {short})", "source": source, "pass": True,
+                    "graded": True, "grade": lim.level}
+        lower = lim.limit
+    return {"limit": last.limit, "level": f"beyond {last.level} ({symbol} > {last.limit:g}, {short})", "source": source,
+            "pass": False, "graded": True, "grade": None}
 
 
 # --- plot -----------------------------------------------------------------------------------------
@@ -193,7 +221,8 @@ def assess(values: Mapping[str, float]) -> list[dict]:
 def plot_acceleration_psd(signals: Mapping[str, np.ndarray], fs: float, path_png, *, segment: float = 5.0,
                           band: tuple[float, float] = (0.5, 40.0)) -> None:
     """Welch PSD ((m/s^2)^2/Hz against Hz, ``segment`` s a segment) of each car-body acceleration signal, raw
-    and Wk-weighted, over a decade either side of the indices' ``band`` (shaded), to a PNG, atomically."""
+    and Wk-weighted, from the estimate's resolution 1/segment (or a fifth of the indices' ``band``, shaded) to
+    the Nyquist frequency (or five times the band), to a PNG, atomically."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from scipy.signal import welch
@@ -203,7 +232,7 @@ def plot_acceleration_psd(signals: Mapping[str, np.ndarray], fs: float, path_png
     fig = Figure(figsize=(8, 5), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.subplots()
-    shown = (band[0] / 5, min(band[1] * 5, fs / 2))
+    shown = (max(band[0] / 5, 1.0 / segment), min(band[1] * 5, fs / 2))  # from the resolution to the Nyquist limit
     top = 0.0
     for label, a in signals.items():
         a = np.asarray(a, dtype=float).ravel()

@@ -609,7 +609,8 @@ def write_csv(irregularity: Irregularity, x, path) -> None:
 def plot_sample(irregularity: Irregularity, x, path_png, *, nperseg: int | None = None) -> None:
     """Plot the sample at evenly spaced positions x (m) and its Welch PSD estimate against the target
     spectrum, to a PNG, atomically. ``nperseg`` (points a segment) defaults to four longest wavelengths
-    of the band (an eighth of the record for a measured profile), at most the whole record."""
+    of the band (an eighth of the record for a measured profile), at most a quarter of the record (so that
+    at least seven half-overlapping segments are averaged)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from scipy.signal import welch
@@ -632,9 +633,11 @@ def plot_sample(irregularity: Irregularity, x, path_png, *, nperseg: int | None 
         bottom.text(0.5, 0.5, "no irregularity", ha="center", va="center", transform=bottom.transAxes)
     else:
         longest = getattr(irregularity, "wavelength_max", getattr(irregularity, "wavelength", x.size * dx[0] / 32))
-        n = nperseg or min(x.size, 2 ** math.ceil(math.log2(4 * longest / dx[0])))
-        f, p = welch(z, fs=1.0 / dx[0], nperseg=n)
-        bottom.loglog(f[1:], p[1:], lw=0.8, label=f"sample, Welch estimate ({n} points a segment)")
+        n = nperseg or min(2 ** math.ceil(math.log2(4 * longest / dx[0])), 2 ** int(math.log2(x.size / 4)))
+        f, p = welch(z, fs=1.0 / dx[0], nperseg=n)  # Hann segments, half overlapping
+        segments = 1 + (x.size - n) // (n - n // 2)
+        bottom.loglog(f[1:], p[1:], lw=0.8, label=f"sample, Welch estimate: {segments} half-overlapping segments of "
+                      f"{n} points ({1 / (n * dx[0]):.3g} 1/m resolution)")
         bottom.set_ylim(bottom=1e-8 * p.max())
         if isinstance(irregularity, SpectralIrregularity):
             ft = np.geomspace(1.0 / irregularity.wavelength_max, 1.0 / irregularity.wavelength_min, 400)

@@ -33,7 +33,7 @@ class Peaks:
     records of a Dataset that has none."""
 
     SIGNALS = ("carbody_acceleration", "carbody_pitch_acceleration", "wheel_load", "wheel_unloading_rate",
-               "rail_deflection", "in_window_wheel", "in_window_vehicle", "in_window_probe", "wheel_start_position")
+               "rail_deflection", "in_window_wheel", "in_window_carbody", "in_window_probe", "wheel_start_position")
 
     def __init__(self, first, points, speed: float):
         """``first``: a block of the signals (name -> array, as in the results), ``points``: the car-body points'
@@ -61,7 +61,7 @@ class Peaks:
             return np.where(mask, values, -np.inf).max(axis=0) if len(values) else -np.inf
 
         peak = self.peak
-        in_vehicle, in_wheel = b["in_window_vehicle"] == 1, b["in_window_wheel"] == 1
+        in_vehicle, in_wheel = b["in_window_carbody"] == 1, b["in_window_wheel"] == 1
         in_probe = b["in_window_probe"][:, None] == 1
         acc, pitch = b["carbody_acceleration"], b["carbody_pitch_acceleration"]
         peak["acc"] = np.maximum(peak["acc"], masked_max(np.abs(acc), in_vehicle))
@@ -114,6 +114,7 @@ def summary(ds: xr.Dataset) -> dict:
     step = float(ds.attrs["dt"])
     points = json.loads(ds.attrs["carbody_points"])
     vehicles, wheels = [str(v) for v in ds.vehicle.values], [str(w) for w in ds.wheel.values]
+    carbodies = [str(b) for b in ds.carbody.values]
     probes = [str(p) for p in ds.probe.values]
     subgrade = "subgrade_deflection" in ds
     sleepers = "sleeper_displacement" in ds
@@ -141,41 +142,43 @@ def summary(ds: xr.Dataset) -> dict:
     record = float(ds.attrs["sperling_window"])
     window_label = str(ds.attrs["window"])
     ride, counted, warnings, reasons = {}, {}, [], {}
-    for k, vehicle in enumerate(vehicles):
-        mask = ds.in_window_vehicle.values[:, k] == 1
+    for k, body in enumerate(carbodies):
+        mask = ds.in_window_carbody.values[:, k] == 1
         a = ds.carbody_acceleration.values[mask, k]
         seconds = a.size * sample
-        ride[vehicle] = {"sperling_w": None, "wk_rms": None, "sperling_records": 0}
+        ride[body] = {"sperling_w": None, "wk_rms": None, "sperling_records": 0}
         if a.size < 2:
-            reasons[vehicle] = (f"{vehicle} never has all its wheels inside the window {window_label}: give [output] "
-                                "window, a longer [solver] duration or (on a section) a longer section")
+            vehicle = vehicles[int(ds.carbody_vehicle.values[k])]
+            reasons[body] = (f"{vehicle} never has all its wheels inside the window {window_label}: give [output] "
+                             "window, a longer [solver] duration or (on a section) a longer section")
             continue
         if 1.0 / sample < indices.RIDE_SAMPLING * (1 - 1e-9):
             why = (f"the records sample at {1 / sample:.3g} Hz, too coarse for the ride indices (Wk reaches "
                    f"{indices.WK['f2']:g} Hz; records of at least {indices.RIDE_SAMPLING:g} Hz): not counted (give "
                    f"[output] every <= {max(1, int(1 / (indices.RIDE_SAMPLING * step) + 1e-9))})")
-            reasons[f"{vehicle} sperling_w"] = reasons[f"{vehicle} wk_rms"] = f"{vehicle}: {why}"
-            warnings.append(f"the ride indices of {vehicle} not counted: {why}")
+            reasons[f"{body} sperling_w"] = reasons[f"{body} wk_rms"] = f"{body}: {why}"
+            warnings.append(f"the ride indices of {body} not counted: {why}")
             continue
-        ride[vehicle]["wk_rms"] = indices.wk_rms(a, 1.0 / sample)  # over the whole window
+        ride[body]["wk_rms"] = indices.wk_rms(a, 1.0 / sample)  # over the whole window
         records = int(seconds // record + 1e-9)
         if records == 0:
-            reasons[f"{vehicle} sperling_w"] = (
-                f"{vehicle} is in the window for {seconds:.4g} s, shorter than one Sperling record of {record:g} s: "
+            reasons[f"{body} sperling_w"] = (
+                f"{body} is in the window for {seconds:.4g} s, shorter than one Sperling record of {record:g} s: "
                 "not counted (give a longer [solver] duration; on a following track the window is the whole run)")
-            warnings.append(f"Sperling W of {vehicle} not counted: its {seconds:.4g} s in the window are shorter than "
+            warnings.append(f"Sperling W of {body} not counted: its {seconds:.4g} s in the window are shorter than "
                             f"one {record:g} s record")
             continue
-        ride[vehicle].update(sperling_w=indices.sperling(a, 1.0 / sample, window=record).value, sperling_records=records)
-        counted[vehicle] = records
+        ride[body].update(sperling_w=indices.sperling(a, 1.0 / sample, window=record).value, sperling_records=records)
+        counted[body] = records
     out = {
         "window": {"start": float(ds.attrs["window_start"]), "end": float(ds.attrs["window_end"]),
                    "label": str(ds.attrs["window"])},
-        "peak_carbody_acceleration": listed(vehicles, peak["acc"]),
+        "vehicles": vehicles,
+        "peak_carbody_acceleration": listed(carbodies, peak["acc"]),
         "peak_wheel_unloading_rate": listed(wheels, peak["unloading"]),
         "peak_rail_deflection": listed(probes, peak["rail"]),
         "peak_carbody_point_acceleration": {f"{v} at {p:g} m": (float(x) if np.isfinite(x) else None)
-                                            for v, row in zip(vehicles, peak["point"]) for p, x in zip(points, row)},
+                                            for v, row in zip(carbodies, peak["point"]) for p, x in zip(points, row)},
         "ride": ride,
         "contact": "hertz" if hertz else "compatibility",
         "initial": str(ds.attrs["initial"]),
@@ -196,11 +199,11 @@ def summary(ds: xr.Dataset) -> dict:
     if subgrade:
         out["peak_subgrade_deflection"] = listed(ds.point.values, peak["subgrade_d"])
         out["peak_subgrade_stress"] = listed(ds.point.values, peak["subgrade_s"])
-    out["assessment"] = _assessment(out, vehicles, points)
+    out["assessment"] = _assessment(out, carbodies, points)
     return out
 
 
-def _assessment(out: dict, vehicles: list[str], points: list[float]) -> list[dict]:
+def _assessment(out: dict, carbodies: list[str], points: list[float]) -> list[dict]:
     """Every index against its limits, one row per limit (runtime.indices.assess). With the compatibility
     contact, rows of a wheel in tension, and of its vehicle, are ``"invalid"``: the model does not hold
     there (with Hertz contact a wheel that leaves the rail is part of the model)."""
@@ -208,14 +211,14 @@ def _assessment(out: dict, vehicles: list[str], points: list[float]) -> list[dic
 
     lost = {w for w in out["contact_loss"] if out["contact"] == "compatibility"
             and out["contact_loss"][w] + out["contact_loss_outside_window"][w] > 0}  # the window is for indices only
-    invalid = lost | {v for v in vehicles if any(w.split(":", 1)[0] == v.split(":", 1)[0] for w in lost)}
+    invalid = lost | {b for b in carbodies if any(w.split(":", 1)[0] == b.split(":", 1)[0] for w in lost)}
     items = []
-    for vehicle in vehicles:
-        ride = out["ride"][vehicle]
-        items.append((vehicle, vehicle, {"sperling_w": ride["sperling_w"], "wk_rms": ride["wk_rms"],
-                                         "carbody_acceleration_peak": out["peak_carbody_acceleration"][vehicle]}))
-        items += [(f"{vehicle} at {p:g} m", vehicle,
-                   {"carbody_acceleration_peak": out["peak_carbody_point_acceleration"][f"{vehicle} at {p:g} m"]})
+    for body in carbodies:
+        ride = out["ride"][body]
+        items.append((body, body, {"sperling_w": ride["sperling_w"], "wk_rms": ride["wk_rms"],
+                                   "carbody_acceleration_peak": out["peak_carbody_acceleration"][body]}))
+        items += [(f"{body} at {p:g} m", body,
+                   {"carbody_acceleration_peak": out["peak_carbody_point_acceleration"][f"{body} at {p:g} m"]})
                   for p in points]
     items += [(w, w, {"wheel_unloading_rate_peak": v}) for w, v in out["peak_wheel_unloading_rate"].items()]
     items += [(f"probe {p} m", None, {"rail_deflection_peak": v}) for p, v in out["peak_rail_deflection"].items()]
@@ -232,7 +235,7 @@ def _assessment(out: dict, vehicles: list[str], points: list[float]) -> list[dic
                 row["pass"], status = None, "invalid"
             rows.append({"item": item, **row, "status": status})
         rows += [{"item": item, "index": k, "value": None, "unit": indices.INDICES[k][0], "limit": None, "level": None,
-                  "source": None, "pass": None, "status": "invalid" if owner in invalid else "not counted",
+                  "source": None, "pass": None, "graded": False, "grade": None, "status": "invalid" if owner in invalid else "not counted",
                   "reason": _reason(out, item, k)} for k, v in values.items() if v is None]
     return rows
 
@@ -250,24 +253,33 @@ def format_summary(data: dict) -> str:
     """The assessment as a terminal table: item, index, value, limit, source, verdict; then the window,
     the Sperling records and a warning per wheel that lost contact."""
     head = ("item", "index", "value", "limit", "level / source", "")
-    lines, previous = [head], None
+    lines, previous, uncounted = [head], None, {}
     for r in data["assessment"]:
+        if r["status"] == "not counted":  # one line per vehicle and reason below; every row is in --json
+            owner = r["item"].split(":", 1)[0]
+            key = data.get("vehicles", [])[int(owner)] if owner.isdigit() else "probes and points"
+            uncounted.setdefault(key, []).append(r)
+            continue
         scale, unit = {"m": (1e3, "mm"), "Pa": (1e-3, "kPa"), "N": (1e-3, "kN")}.get(r["unit"], (1.0, r["unit"]))
         limit = "-" if r["limit"] is None else f"{r['limit'] * scale:.3g}"
         verdict = {"pass": "pass", "fail": "FAIL", "invalid": "INVALID", "not counted": "not counted"}.get(r["status"], "")
-        source = "" if r["source"] is None else f"{r['level']}, {r['source']}"
+        source = "" if r["source"] is None else r["level"] if r["graded"] else f"{r['level']}, {r['source']}"
         value = "-" if r["value"] is None else f"{r['value'] * scale:.4g}" + ("" if unit == "1" else f" {unit}")
         first = (r["item"], r["index"]) != previous  # item, index and value once per group of limits
         previous = (r["item"], r["index"])
         lines.append(((r["item"], r["index"], value) if first else ("", "", "")) + (limit, source, verdict))
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     text = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in lines]
-    text.append(f"Indices over the window {data['window']['label']}: a wheel counts while inside it, a vehicle "
-                "while all its wheels are, a probe while any wheel is (docs/artefacts.md).")
+    for key, rows in uncounted.items():  # the first row's reason is its vehicle's when the vehicle is never inside
+        what = ", ".join(dict.fromkeys(r["index"] for r in rows))
+        text.append(f"not counted, {key}: {what} ({len(rows)} row{'s' if len(rows) > 1 else ''}, all in --json): "
+                    f"{rows[0]['reason']}")
+    text.append(f"Indices over the window {data['window']['label']}: a wheel counts while inside it, a car body "
+                "while all wheels of its vehicle are, a probe while any wheel is (docs/artefacts.md).")
     sp = data["sperling"]
     text.append(f"Sperling W over {sp['record_s']:g} s records ({sp['resolution_hz']:.3g} Hz resolution, "
                 f"{sp['band_hz'][0]:g}-{sp['band_hz'][1]:g} Hz), {sp['value']}; at least {sp['records']} whole "
-                "records of each vehicle counted.")
+                "records of each car body counted.")
     if data.get("vehicle_modules"):
         text.append("Vehicle modules run (SHA-256 of their bytes): " + ", ".join(
             f"{name} {digest[:16]}" for name, digest in data["vehicle_modules"].items()) + ".")
@@ -298,27 +310,60 @@ def format_summary(data: dict) -> str:
 DRAWN_POINTS = 20_000  # samples drawn per line at most: a longer series is drawn at every k-th sample
 
 
-def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
-    """PNG files in ``directory``, returned: per vehicle a panel of its wheels' loads and unloading rates,
-    the car-body accelerations, the rail deflections, the sleepers' signals (ballasted track), each against
-    time with the window shaded, and the
-    PSD of the car-body accelerations over the indices' band. A long run is drawn at every k-th sample
-    (the PSD uses every sample of the window)."""
-    import matplotlib
+def ordinal(n: int) -> str:
+    """1st, 2nd, 3rd, 4th, ..., 11th, 12th, 13th, 21st."""
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
 
-    matplotlib.use("Agg")
+
+def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
+    """PNG files in ``directory``, returned: the figures of :func:`figures` and the PSD of the car-body
+    accelerations over the indices' band (from every sample of the window)."""
     import matplotlib.pyplot as plt
 
     from runtime import indices
 
     directory = Path(directory)
+    written = []
+    for name, fig in figures(ds):
+        path = directory / f"{name}.png"
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
+        plt.close(fig)
+        written.append(path)
+    fs = 1.0 / float(ds.time.values[1] - ds.time.values[0])
+    signals = {}
+    for k, body in enumerate(str(b) for b in ds.carbody.values):
+        inside = ds.in_window_carbody.values[:, k] == 1
+        if inside.sum() >= 16:
+            signals[body] = ds.carbody_acceleration.values[inside, k]
+    if signals:
+        segment = min(5.0, min(len(a) for a in signals.values()) / fs)
+        path = directory / "carbody_acceleration_psd.png"
+        indices.plot_acceleration_psd(signals, fs, path, segment=segment)
+        written.append(path)
+    return written
+
+
+def figures(ds: xr.Dataset):
+    """(name, matplotlib Figure) of a run, each signal against time with the window shaded: per vehicle a
+    panel of its wheels' loads and unloading rates, every car body's acceleration (dotted: not counted), the
+    rail deflections, the sleepers' signals (ballasted track), the subgrade's deflection and stress (FE track
+    with subgrade_points) in time and their peaks against position with the zones. A long run is drawn at
+    every k-th sample. Legends sit inside their panel or below the axes, never beside them."""
+    import tomllib
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     stride = max(1, ds.sizes["time"] // DRAWN_POINTS)
     thin = ds.isel(time=slice(None, None, stride))
     time = thin.time.values
     vehicles = [str(v) for v in ds.vehicle.values]
     owner = np.array([int(str(w).split(":", 1)[0]) for w in ds.wheel.values])
-    note = "" if stride == 1 else f" (every {stride}th sample drawn)"
-    written = []
+    note = "" if stride == 1 else f" (every {ordinal(stride)} sample drawn)"
+    ends = "" if ds.attrs.get("extent") == "following" else "; the section's ends spike outside it"
 
     def focus(ax, values, inside):
         """y-limits on the values inside the window (outside it the ends of the section spike)."""
@@ -333,12 +378,9 @@ def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
             ax.axvspan(time[np.argmax(inside)], time[len(inside) - 1 - np.argmax(inside[::-1])], color="0.92", zorder=0,
                        label=label)
 
-    def save(fig, name):
-        path = directory / f"{name}.png"
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120, format="png")
-        plt.close(fig)
-        written.append(path)
+    def below(fig, ax, count):
+        """One legend under the axes, as many columns as fit."""
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=min(count, 3), fontsize=7)
 
     per_vehicle = [("wheel_load", 1e-3, "wheel load P (kN)"),
                    ("wheel_unloading_rate", 1.0, "unloading rate (P_s - P) / P_s")]
@@ -346,30 +388,37 @@ def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
         fig, axes = plt.subplots(len(vehicles), 1, figsize=(9, 1.2 + 2.1 * len(vehicles)), sharex=True, squeeze=False,
                                  layout="constrained")
         for k, (ax, vehicle) in enumerate(zip(axes[:, 0], vehicles)):
-            shade(ax, thin.in_window_vehicle.values[:, k] == 1, "vehicle in the window")
             wheels = np.flatnonzero(owner == k)
+            inside = thin.in_window_wheel.values[:, wheels] == 1
+            shade(ax, inside.all(axis=1), "all its wheels in the window")
             values = thin[name].values[:, wheels] * scale
             for w, v in zip(wheels, values.T):
                 ax.plot(time, v, lw=0.8, label=str(ds.wheel.values[w]).split(":", 1)[1])
-            focus(ax, values, thin.in_window_wheel.values[:, wheels] == 1)
-            ends = "" if ds.attrs.get("extent") == "following" else "; the section's ends spike outside it"
-            ax.set_title(f"{vehicle} (y range: the window's{ends})", fontsize=8, loc="left")
+            focus(ax, values, inside)
+            low, high = ax.get_ylim()
+            ax.set_ylim(low, high + 0.3 * (high - low))  # room for the legend above the traces
+            scaled = f"y range: the window's{ends}" if inside.any() else "never in the window: y range over the run"
+            ax.set_title(f"{vehicle} ({scaled})", fontsize=8, loc="left")
             ax.set_ylabel(label, fontsize=8)
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7, ncol=3, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+            ax.legend(fontsize=6, ncol=min(len(wheels), 4), loc="upper right", framealpha=0.7)
         axes[-1, 0].set_xlabel("time (s)" + note)
-        save(fig, name)
-    fig, ax = plt.subplots(figsize=(9, 4), layout="constrained")
-    for k, vehicle in enumerate(vehicles):
-        ax.plot(time, thin.carbody_acceleration.values[:, k], lw=0.8, label=vehicle)
-    shade(ax, thin.in_window_vehicle.values.any(axis=1), "a vehicle in the window")
-    focus(ax, thin.carbody_acceleration.values, thin.in_window_vehicle.values == 1)
+        yield name, fig
+    fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
+    inside = thin.in_window_carbody.values == 1
+    for k, body in enumerate(str(b) for b in ds.carbody.values):
+        counted = ds.in_window_carbody.values[:, k].any()
+        ax.plot(time, thin.carbody_acceleration.values[:, k], lw=0.8 if counted else 0.6, ls="-" if counted else ":",
+                label=body if counted else f"{body} (not counted)")
+    shade(ax, inside.any(axis=1), "a car body counted")
     ax.set(xlabel="time (s)" + note, ylabel="car-body acceleration (m/s$^2$, downward +)")
+    ax.set_title("every car body (dotted: not counted, never in the window); y range over all drawn data" + ends,
+                 fontsize=8, loc="left")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    save(fig, "carbody_acceleration")
+    below(fig, ax, ds.sizes["carbody"] + 1)
+    yield "carbody_acceleration", fig
     if ds.sizes["probe"]:
-        fig, ax = plt.subplots(figsize=(9, 4), layout="constrained")
+        fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
         for j, x in enumerate(ds.probe.values):
             ax.plot(time, thin.rail_deflection.values[:, j] * 1e3, lw=0.8, label=f"probe at {x:g} m")
         shade(ax, thin.in_window_probe.values == 1, "a wheel in the window")
@@ -377,10 +426,10 @@ def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
                                                                 ds.sizes["probe"], axis=1))
         ax.set(xlabel="time (s)" + note, ylabel="rail deflection (mm, downward +)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-        save(fig, "rail_deflection")
+        below(fig, ax, ds.sizes["probe"] + 1)
+        yield "rail_deflection", fig
     if "sleeper_displacement" in ds:  # the ballasted track: per sleeper probe, its three signals
-        fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, layout="constrained")
+        fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained")
         for name, scale, label, ax in (("sleeper_displacement", 1e3, "sleeper displacement (mm)", axes[0]),
                                        ("ballast_acceleration", 1.0, "ballast acceleration (m/s$^2$)", axes[1]),
                                        ("subgrade_force", 1e-3, "force on the subgrade (kN)", axes[2])):
@@ -389,18 +438,39 @@ def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
             shade(ax, thin.in_window_probe.values == 1, "a wheel in the window")
             ax.set_ylabel(label, fontsize=8)
             ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
         axes[-1].set_xlabel("time (s)" + note)
-        save(fig, "sleepers")
-    fs = 1.0 / float(ds.time.values[1] - ds.time.values[0])
-    signals = {}
-    for k, vehicle in enumerate(vehicles):
-        inside = ds.in_window_vehicle.values[:, k] == 1
-        if inside.sum() >= 16:
-            signals[vehicle] = ds.carbody_acceleration.values[inside, k]
-    if signals:
-        segment = min(5.0, min(len(a) for a in signals.values()) / fs)
-        path = directory / "carbody_acceleration_psd.png"
-        indices.plot_acceleration_psd(signals, fs, path, segment=segment)
-        written.append(path)
-    return written
+        below(fig, axes[0], ds.sizes["sleeper_probe"] + 1)
+        yield "sleepers", fig
+    if "subgrade_deflection" in ds:
+        zones = tomllib.loads(ds.attrs["scenario"]).get("track", {}).get("zones", [])
+        yield "subgrade", _subgrade_figure(plt, thin, time, note, zones, shade)
+
+
+def _subgrade_figure(plt, thin, time, note, zones, shade):
+    """The subgrade points' deflection and stress against time (top), and their peaks over the window's records
+    against position, one line per depth, with the zones shaded (bottom)."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), layout="constrained")
+    inside = thin.in_window_probe.values == 1
+    x, depth = thin.point_x.values, thin.point_depth.values
+    for col, (name, scale, label) in enumerate((("subgrade_deflection", 1e3, "subgrade deflection (mm, downward +)"),
+                                                ("subgrade_stress", 1e-3, "vertical stress (kPa, compression +)"))):
+        values = thin[name].values * scale
+        top, bottom = axes[0, col], axes[1, col]
+        for j, point in enumerate(thin.point.values):
+            top.plot(time, values[:, j], lw=0.8, label=str(point))
+        shade(top, inside, "a wheel in the window")
+        top.set(xlabel="time (s)" + note, ylabel=label)
+        top.grid(alpha=0.3)
+        peaks = np.where(inside[:, None], values, -np.inf).max(axis=0) if inside.any() else np.full(x.size, np.nan)
+        for d in sorted(set(depth)):
+            at = np.flatnonzero(depth == d)
+            at = at[np.argsort(x[at])]
+            bottom.plot(x[at], peaks[at], "o-", ms=3, lw=0.8, label=f"depth {d:g} m")
+        for i, zone in enumerate(zones):
+            bottom.axvspan(zone["start"], zone["end"], color="0.9", zorder=0, label="zones" if i == 0 else None)
+        bottom.set(xlabel="position x (m)", ylabel="peak " + label.split(" (")[0] + " (" + label.split(" (")[1])
+        bottom.set_title("peak over the records while a wheel is in the window", fontsize=8, loc="left")
+        bottom.grid(alpha=0.3)
+        bottom.legend(fontsize=7, loc="best")
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncol=4, fontsize=7)
+    return fig

@@ -161,17 +161,10 @@ def from_dict(data: dict, source: str, base_dir: Path, text: str | None = None) 
                                                                                 extent is not None)
     c.raise_if_any()
 
-    for i, offset in enumerate(points):  # on the car body of every vehicle: within it, from its reference centre
-        outside = [m.NAME for m in dict.fromkeys(modules) if not -(m.LENGTH - m.FRONT) <= offset <= m.FRONT]
-        if not math.isfinite(offset) or outside:
-            span = ", ".join(f"{m.NAME} -{m.LENGTH - m.FRONT:g} to {m.FRONT:g} m" for m in dict.fromkeys(modules))
-            c.add(f"output.carbody_points[{i}]", f"{offset} m is not on the car body of "
-                  f"{', '.join(outside) or 'a vehicle'}", f"give offsets from the car-body centre within each vehicle "
-                  f"({span})")
-    c.raise_if_any()
     speed = speed_kmh / 3.6
     dt, duration, formulation, initial, beta, gamma = solver
     assembled = assemble(names, modules, parameters, speed, start)
+    _carbody_points(c, points, assembled)
     x0 = assembled.x0
     following = None
     if extent is not None:  # a track without ends: the segment that follows this train
@@ -477,6 +470,20 @@ def _solver(c: Collector, table):
         c.add("solver.gamma", f"gamma = {gamma} is not 1/2: gamma > 1/2 damps the response numerically and makes the "
               "scheme first order, gamma < 1/2 makes it unstable", "use gamma = 0.5 (the default)")
     return dt, duration, formulation, initial, beta, gamma
+
+
+def _carbody_points(c: Collector, points, train) -> None:
+    """Each offset (from a car body's centre, positive toward the front) on every car body: within its vehicle."""
+    bodies = dict.fromkeys((train.modules[k], body.split(":", 1)[1], float(centre)) for body, k, centre in
+                           zip(train.carbodies, train.carbody_vehicle, train.carbody_offset))
+    span = {body: (-(m.LENGTH - m.FRONT) - centre, m.FRONT - centre) for m, body, centre in bodies}
+    for i, offset in enumerate(points):
+        outside = [body for body, (low, high) in span.items() if not low <= offset <= high]
+        if not math.isfinite(offset) or outside:
+            c.add(f"output.carbody_points[{i}]", f"{offset} m is not on the car body {', '.join(outside) or 'of a vehicle'}",
+                  "give offsets from each car body's centre within its vehicle (" + ", ".join(
+                      f"{body} {low:g} to {high:g} m" for body, (low, high) in span.items()) + ")")
+    c.raise_if_any()
 
 
 def _output(c: Collector, table, track, line: bool = False):

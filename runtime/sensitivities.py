@@ -1,18 +1,24 @@
 """Sensitivities of a scenario's outputs to its parameters: the derivative of the discrete Newmark
 solution, exact to rounding, by the tangent or the adjoint of the compiled step (runtime/tangent.py).
 
-Outputs. Each is the rms over the recorded steps inside the window (runtime/window.py), i.e. over
+Outputs. Each is a norm over the recorded steps inside the window (runtime/window.py), i.e. over
 the time samples t_r = r * every * dt of the Dataset of :func:`runtime.simulate` that count for that
-entry (R_y of them, the mask held at its nominal value):
+entry (R_y of them, the mask held at its nominal value): the rms (p = 2) or, as a smooth stand-in for
+the peak that a limit is written on, the p-norm of the positive part (p = P_NORM = 8):
 
-    J = sqrt((1/R_y) sum_r y(t_r)^2),   dJ/dp = (1/(J R_y)) sum_r y(t_r) dy(t_r)/dp,   elasticity = (p/J) dJ/dp
+    J = ((1/R_y) sum_r phi(y(t_r)))^(1/p),   phi(y) = y^2 (rms) or max(y, 0)^p (p-norm),
+    dJ/dp = J^(1-p) (1/R_y) sum_r (phi'(y)/p) dy(t_r)/dp,   elasticity = (p/J) dJ/dp
 
-    carbody_acceleration_rms   y = a car-body bounce acceleration (m/s^2), one J per vehicle
-    wheel_unloading_rate_rms   y = (P_static - P) / P_static (1), one per wheel
-    rail_deflection_rms        y = the rail deflection at a probe (m), one per [output] probe
+    carbody_acceleration_rms     y = the bounce acceleration of a car body (m/s^2), one J per car body
+    wheel_unloading_rate_rms     y = (P_static - P) / P_static (1), one per wheel
+    rail_deflection_rms          y = the rail deflection at a probe (m), one per [output] probe
+    wheel_unloading_rate_pnorm   the p-norm of the unloading rate, one per wheel
+    rail_deflection_pnorm        the p-norm of the rail deflection, one per probe
 
-J is smooth wherever it is not zero (where it is, y = 0 at every sample and dJ is undefined:
-reported as None).
+The p-norm lies below the peak of the positive part and tends to it as p grows (a signal at its peak for
+R_peak of the R_y samples and below it elsewhere gives at least (R_peak/R_y)^(1/p) of the peak); it follows
+the few largest samples, as the peak does, while staying differentiable. J is smooth wherever it is not zero
+(where it is, y <= 0 at every sample and dJ is undefined: reported as None).
 
 Parameters p. ``"<vehicle name>.<PARAMETER>"`` (every car of that type), ``"train.speed_kmh"``,
 and ``"track.<key>"``: for the beam every numeric key (length, bending_stiffness,
@@ -50,15 +56,19 @@ from threadpoolctl import threadpool_limits
 from modelgen import progress
 from modelgen.errors import Collector, InputError, Problem, SimulationError
 from runtime import scenario as scenario_module
+from runtime.tangent import P_NORM  # the p-norms' exponent, where the sweeps take their sums
 from runtime.tracks.following import carry
 
-OUTPUTS = {
-    "carbody_acceleration_rms": "vehicle",
+OUTPUTS = {  # output: the entries it has one J for
+    "carbody_acceleration_rms": "carbody",
     "wheel_unloading_rate_rms": "wheel",
     "rail_deflection_rms": "probe",
+    "wheel_unloading_rate_pnorm": "wheel",
+    "rail_deflection_pnorm": "probe",
 }
-UNITS = {"carbody_acceleration_rms": "m/s^2", "wheel_unloading_rate_rms": "1", "rail_deflection_rms": "m"}
-SIGNALS = {name: name[: -len("_rms")] for name in OUTPUTS}  # the Dataset variable of each output
+UNITS = {"carbody_acceleration_rms": "m/s^2", "wheel_unloading_rate_rms": "1", "rail_deflection_rms": "m",
+         "wheel_unloading_rate_pnorm": "1", "rail_deflection_pnorm": "m"}
+SIGNALS = {name: name.rsplit("_", 1)[0] for name in OUTPUTS}  # the Dataset variable of each output
 BEAM_KEYS = ("length", "bending_stiffness", "mass_per_length", "foundation_stiffness", "damping_ratio")
 FE_FINITE_DIFFERENCE = {"": ("width",), "rail": ("bending_stiffness", "mass_per_length"),
                         "pads": ("stiffness", "damping"), "sleepers": ("mass",),
@@ -94,7 +104,7 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
     for p in params:
         if p.kind == "fd":
             gradient[p.name] = _finite_difference(sc, p, outputs)
-    sizes = {"vehicle": len(sc.modules), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
+    sizes = {"carbody": len(sc.train.carbodies), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
     result = {"value": {}, "gradient": {}, "elasticity": {}}
     empty = _empty(sc, outputs, sweeps.window)
     if empty:  # never a bare null: which entry, which window, the fix
@@ -116,14 +126,15 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
 
 def _empty(sc, outputs: list[str], window: np.ndarray) -> dict:
     """{output: {entry: why it has no value, and the fix}} for the entries with no sample inside the window."""
-    names = {"vehicle": [f"{k}:{m.NAME}" for k, m in enumerate(sc.modules)], "wheel": list(sc.train.wheels),
+    names = {"carbody": list(sc.train.carbodies), "wheel": list(sc.train.wheels),
              "probe": [f"probe {x:g} m" for x in sc.probes]}
     counted = window.sum(axis=0)
-    first = {"vehicle": 0, "wheel": len(sc.modules), "probe": len(sc.modules) + len(sc.train.wheels)}
+    nb = len(sc.train.carbodies)
+    first = {"carbody": 0, "wheel": nb, "probe": nb + len(sc.train.wheels)}
     out = {}
     for output in outputs:
         kind = OUTPUTS[output]
-        what = {"vehicle": "has never all its wheels", "wheel": "is never", "probe": "has no wheel"}[kind]
+        what = {"carbody": "has never all the wheels of its vehicle", "wheel": "is never", "probe": "has no wheel"}[kind]
         for i, entry in enumerate(names[kind]):
             if counted[first[kind] + i] == 0:
                 out.setdefault(output, {})[entry] = (
@@ -137,11 +148,19 @@ def _listed(values) -> list:
     return [float(v) if math.isfinite(v) else None for v in values]
 
 
-def _rms(square, cross, R):
-    """J = sqrt(sum y^2 / R) and dJ/dp = sum y dy/dp / (J R); NaN where J = 0 or nothing counts (R = 0)."""
-    J = np.sqrt(np.divide(square, R, out=np.full_like(square, np.nan), where=R > 0))
-    scale = np.divide(1.0, J * R, out=np.full_like(J, np.nan), where=J > 0)
-    return J, cross * scale[:, None]
+def _norm(sums, slopes, R, p):
+    """J = (sums / R)^(1/p) and dJ/dp = J^(1-p) slopes / R, per entry (module docstring); NaN where J = 0 or
+    nothing counts (R = 0). ``slopes`` (entries, P)."""
+    J = np.divide(sums, R, out=np.full_like(sums, np.nan), where=R > 0) ** (1.0 / p)
+    scale = np.divide(J ** (1.0 - p), R, out=np.full_like(J, np.nan), where=J > 0)
+    return J, slopes * scale[:, None]
+
+
+def _phi(y, p):
+    """The summand of each output over y (records, entries): y^2 for an rms (p = 2), max(y, 0)^p for a p-norm;
+    and its y-derivative over p: y, max(y, 0)^(p-1)."""
+    positive = np.where(p > 2.0, np.maximum(y, 0.0), y)
+    return np.abs(positive) ** p, np.sign(positive) * np.abs(positive) ** (p - 1.0)
 
 
 class Sweeps:
@@ -157,6 +176,8 @@ class Sweeps:
         c = self.coupling
         self.carbody = np.asarray(c.train.carbody_dof, dtype=np.int64)
         self.entries = _entries(sc, outputs)
+        self.power = _powers(sc, outputs)
+        self.norm = (self.power != 2.0).astype(np.int64)  # each entry's sums: 0 the rms's, 1 the p-norm's
         self.window = _window(sc, sc.steps // sc.every + 1)
         self.hertz = c.contact is not None
         if self.hertz:  # the compression at the static loads, and G, the tolerance and the iterations of the solve
@@ -374,7 +395,10 @@ class Sweeps:
 
         sc, c = self.sc, self.coupling
         (u, v, a), (du, dv, da), y0, dY0 = self.initial()
-        square, cross = self.window[0] * y0**2, (self.window[0] * y0)[:, None] * dY0.T
+        square, cross = np.zeros((2, y0.size)), np.zeros((2, y0.size, dY0.shape[0]))  # [rms, p-norm] sums per signal
+        for norm, p in enumerate((2.0, P_NORM)):
+            phi, slope = _phi(y0[None, :], p)
+            square[norm], cross[norm] = self.window[0] * phi[0], (self.window[0] * slope[0])[:, None] * dY0.T
         wk = self._work()
         with threadpool_limits(limits=1):
             for crossing, i0, n in self._chunks("tangent"):
@@ -396,8 +420,8 @@ class Sweeps:
                                              self.carbody, rows, window, square, cross)
                     self._check(failed, i0)
         self._warn_opened()
-        J, grad = _rms(square, cross, self.window.sum(axis=0))
-        return J[self.entries], grad[self.entries]
+        R = self.window.sum(axis=0)[self.entries]
+        return _norm(square[self.norm, self.entries], cross[self.norm, self.entries], R, self.power)
 
     def reverse(self):
         """(J, dJ/dp (entries, P)) by the adjoint sweep: a primal pass keeps a checkpoint every CHUNK steps
@@ -425,10 +449,11 @@ class Sweeps:
                 self._check(failed, i0, status)
                 ys[steps[rows] // sc.every] = signals
                 checkpoints[i0 + n] = state.copy()
-            R = self.window.sum(axis=0)
-            J = np.sqrt(np.divide((self.window * ys**2).sum(axis=0), R, out=np.full(R.shape, np.nan), where=R > 0))
-            scale = np.divide(1.0, J * R, out=np.zeros_like(J), where=J > 0)
-            seeds = np.ascontiguousarray((self.window * ys * scale)[:, self.entries])  # (records, K)
+            w, R = self.window[:, self.entries], self.window.sum(axis=0)[self.entries]
+            phi, slope = _phi(ys[:, self.entries], self.power)
+            J = _norm((w * phi).sum(axis=0), np.zeros((R.size, 0)), R, self.power)[0]
+            scale = np.divide(J ** (1.0 - self.power), R, out=np.zeros_like(J), where=J > 0)
+            seeds = np.ascontiguousarray(w * slope * scale)  # (records, K): dJ_k/dy_k(t_r)
             K = len(self.entries)
             lam, grad = np.zeros((K, 3, c.size)), np.zeros((K, len(self.params)))
             for crossing, i0, n in self._chunks("adjoint", reverse=True):
@@ -452,7 +477,7 @@ class Sweeps:
         self._warn_opened()
         grad += seeds[0][:, None] * dY0[:, self.entries].T
         grad += np.einsum("kis,jis->kj", lam, np.stack(tangents, axis=1))
-        return J[self.entries], grad
+        return J, grad
 
 
 def _refuse_undifferentiated(sc, dirs) -> None:
@@ -469,23 +494,28 @@ def _refuse_undifferentiated(sc, dirs) -> None:
 
 
 def _entries(sc, outputs: list[str]) -> np.ndarray:
-    """The signal entries of the outputs, in the order [vehicles | wheels | probes] of the sweeps."""
-    nv, W = len(sc.modules), len(sc.train.wheels)
-    first = {"vehicle": 0, "wheel": nv, "probe": nv + W}
-    size = {"vehicle": nv, "wheel": W, "probe": len(sc.probes)}
+    """The signal entries of the outputs, in the order [car bodies | wheels | probes] of the sweeps."""
+    nb, W = len(sc.train.carbodies), len(sc.train.wheels)
+    first = {"carbody": 0, "wheel": nb, "probe": nb + W}
+    size = {"carbody": nb, "wheel": W, "probe": len(sc.probes)}
     return np.concatenate([first[OUTPUTS[o]] + np.arange(size[OUTPUTS[o]]) for o in outputs]).astype(np.int64)
+
+
+def _powers(sc, outputs: list[str]) -> np.ndarray:
+    """The exponent p of each entry's norm, in the order of :func:`_entries`: 2 for an rms, P_NORM for a p-norm."""
+    return np.concatenate([np.full(len(_entries(sc, [o])), P_NORM if o.endswith("_pnorm") else 2.0) for o in outputs])
 
 
 def _window(sc, records: int) -> np.ndarray:
     """(records, entries) of 0 and 1: which recorded samples count for each signal entry, in the order
-    [vehicles | wheels | probes] (runtime/window.py)."""
+    [car bodies | wheels | probes] (runtime/window.py): a car body's while all wheels of its vehicle are inside."""
     from runtime.window import masks
 
     train = sc.train
     time = np.arange(records) * sc.every * sc.dt
     owner = np.array([int(w.split(":", 1)[0]) for w in train.wheels])
     m = masks(sc.window, train.x0, train.speed, time, owner, len(sc.modules))
-    return np.concatenate([m.vehicle, m.wheel, np.repeat(m.probe[:, None], len(sc.probes), axis=1)], axis=1).astype(float)
+    return np.concatenate([m.vehicle[:, train.carbody_vehicle], m.wheel, np.repeat(m.probe[:, None], len(sc.probes), axis=1)], axis=1).astype(float)
 
 
 # --- the derivative data -----------------------------------------------------------------------------
@@ -643,8 +673,8 @@ def _finite_difference(sc, p: Parameter, outputs: list[str]) -> np.ndarray:
         ds = simulate(scenario_module.from_dict(data, sc.source, sc.base_dir))
         y = np.concatenate([ds[SIGNALS[name]].values for name in outputs], axis=1)
         w = _window(sc, len(y))[:, _entries(sc, outputs)]
-        J.append(np.sqrt(np.divide((w * y**2).sum(axis=0), w.sum(axis=0), out=np.full(y.shape[1], np.nan),
-                                   where=w.sum(axis=0) > 0)))
+        power = _powers(sc, outputs)
+        J.append(_norm((w * _phi(y, power)[0]).sum(axis=0), np.zeros((y.shape[1], 0)), w.sum(axis=0), power)[0])
     return (J[0] - J[1]) / (2 * h)
 
 

@@ -8,8 +8,8 @@ from runtime.sensitivities import OUTPUTS, UNITS
 
 
 def labels(sc) -> dict[str, list[str]]:
-    """The entries of each output, as in runtime.simulate's Dataset: vehicle "k:name", wheel "k:wheel", probe "x m"."""
-    by = {"vehicle": [f"{k}:{m.NAME}" for k, m in enumerate(sc.modules)],
+    """The entries of each output, as in runtime.simulate's Dataset: car body "k:body", wheel "k:wheel", probe "x m"."""
+    by = {"carbody": list(sc.train.carbodies),
           "wheel": [f"{k}:{w}" for k, m in enumerate(sc.modules) for w in m.WHEELS],
           "probe": [f"{x:g} m" for x in sc.probes]}
     return {name: by[kind] for name, kind in OUTPUTS.items()}

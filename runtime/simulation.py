@@ -2,8 +2,10 @@
 
 Signals (all downward positive, SI units):
 
-- ``carbody_acceleration(time, vehicle)`` at each vehicle's first car-body centre, and
-  ``carbody_pitch_acceleration(time, vehicle)`` (rad/s^2), for the acceleration at a point (Eq. 19);
+- ``carbody_acceleration(time, carbody)`` at the centre of every car body (``carbody`` "<vehicle index>:<vehicle
+  name>", and for a vehicle of several car bodies "<vehicle index>:<vehicle name>.<body>", e.g.
+  "2:articulated_pair.carbodies[1]"), and
+  ``carbody_pitch_acceleration(time, carbody)`` (rad/s^2), for the acceleration at a point (Eq. 19);
 - ``wheel_load(time, wheel)``: P of Eq. (8), compression positive, static load included;
 - ``wheel_displacement(time, wheel)``: z_w, from static equilibrium on rigid smooth rail;
 - with Hertz contact, ``contact_compression(time, wheel)``: delta of runtime/contact.py (m), <= 0 while the
@@ -17,8 +19,8 @@ Signals (all downward positive, SI units):
   ``subgrade_stress(time, point)`` (Pa, vertical, compression positive), recovered like the rail:
   sum_n A_n shape_n(p) + sum_w R(p, x_w) P_w, with R the static response per unit rail load that
   the retained modes leave out (FETrack.continuum_residual), with the static correction on;
-- ``in_window_wheel(time, wheel)``, ``in_window_vehicle(time, vehicle)``, ``in_window_probe(time)``:
-  1 where the sample counts for the indices (runtime/window.py), 0 elsewhere.
+- ``in_window_wheel(time, wheel)``, ``in_window_carbody(time, carbody)`` (while all wheels of its vehicle are
+  inside), ``in_window_probe(time)``: 1 where the sample counts for the indices (runtime/window.py), 0 elsewhere.
 
 The records keep every ``[output] every``-th step; the peaks, the tension and the loss of contact are taken
 over every step all the same (runtime.results.Peaks, the attribute ``every_step``).
@@ -278,13 +280,16 @@ def _dataset(sc, train, out, time) -> xr.Dataset:
     signals at the probes and subgrade points, the segment's start."""
     nq, N = len(train.dofs), len(sc.track.omega)
     vehicles = [f"{k}:{name}" for k, name in enumerate(m.NAME for m in sc.modules)]
-    coords = {"time": ("time", time, {"units": "s"}), "vehicle": vehicles, "wheel": list(train.wheels),
+    coords = {"time": ("time", time, {"units": "s"}), "vehicle": vehicles, "carbody": list(train.carbodies),
+              "wheel": list(train.wheels),
               "probe": ("probe", np.array(sc.probes, dtype=float), {"units": "m"}), "dof": list(train.dofs),
               "mode": np.arange(1, N + 1)}
     if sc.sleeper_probes:
         coords["sleeper_probe"] = ("sleeper_probe", np.array(sc.sleeper_probes), {"units": "m"})
     if sc.subgrade_points:
         coords["point"] = [f"x={a:g} m, depth={b:g} m" for a, b in sc.subgrade_points]
+        coords["point_x"] = ("point", np.array([a for a, _ in sc.subgrade_points], dtype=float), {"units": "m"})
+        coords["point_depth"] = ("point", np.array([b for _, b in sc.subgrade_points], dtype=float), {"units": "m"})
     attrs = {"scenario": sc.text, "vtsgen_version": version(), "formulation": sc.formulation,
              "initial": sc.initial, "static_correction": int(sc.correction),
              "contact": "compatibility" if sc.contact is None else "hertz",
@@ -318,8 +323,8 @@ def _variables(sc, train, out, time) -> dict:
     inside = window.masks(sc.window, train.x0, train.speed, time, owner, len(sc.modules))
     flag = {"units": "1", "long_name": f"1 where the sample counts for the indices, window {sc.window.label}"}
     variables = {
-        "carbody_acceleration": (("time", "vehicle"), acc[:, train.carbody_dof], {"units": "m/s^2"}),
-        "carbody_pitch_acceleration": (("time", "vehicle"), acc[:, train.carbody_pitch_dof], {"units": "rad/s^2"}),
+        "carbody_acceleration": (("time", "carbody"), acc[:, train.carbody_dof], {"units": "m/s^2"}),
+        "carbody_pitch_acceleration": (("time", "carbody"), acc[:, train.carbody_pitch_dof], {"units": "rad/s^2"}),
         "wheel_load": (("time", "wheel"), P, {"units": "N", "long_name": "wheel-rail force, compression positive"}),
         "wheel_unloading_rate": (("time", "wheel"), (train.static_load - P) / train.static_load,
                                  {"units": "1", "long_name": "(P_static - P) / P_static"}),
@@ -328,7 +333,8 @@ def _variables(sc, train, out, time) -> dict:
         "wheel_position": (("time", "wheel"), x, {"units": "m", "long_name": "wheel position, line coordinate"}),
         "rail_deflection": (("time", "probe"), out["rail"], {"units": "m"}),
         "in_window_wheel": (("time", "wheel"), inside.wheel.astype(np.int8), flag),
-        "in_window_vehicle": (("time", "vehicle"), inside.vehicle.astype(np.int8), flag),
+        "in_window_carbody": (("time", "carbody"), inside.vehicle[:, train.carbody_vehicle].astype(np.int8), flag),
+        "carbody_vehicle": (("carbody",), np.asarray(train.carbody_vehicle), {"long_name": "vehicle index of the car body"}),
         "in_window_probe": (("time",), inside.probe.astype(np.int8), flag),
         "static_wheel_load": (("wheel",), train.static_load, {"units": "N"}),
         "wheel_start_position": (("wheel",), train.x0, {"units": "m", "long_name": "wheel position at t = 0"}),

@@ -424,21 +424,26 @@ def plot(out: str | Path, directory: str | Path) -> list[Path]:
         for i, r in enumerate(rows):
             groups.setdefault(tuple(r[k] for k in others), []).append(i)
         for kind, columns in kinds.items():
-            values = [[float(r[c]) for c in columns if r[c] not in ("", "None")] for r in rows]
-            if not columns or not all(values):
+            values = [[float(r[c]) if r[c] not in ("", "None") else -np.inf for c in columns] for r in rows]
+            if not columns or not all(np.isfinite(v).any() for v in values):
                 continue
             label, unit, scale = OUTPUT_KINDS[kind]
             worst = np.array([max(v) for v in values]) * scale
+            items = [columns[int(np.argmax(v))][len(kind) + 1:-1] for v in values]  # the item each worst is of
             fig, ax = plt.subplots(figsize=(7.5, 4.5), layout="constrained")
             for combination, members in groups.items():
                 members = sorted(members, key=lambda i: xs[i])
                 name = ", ".join(f"{float(v):g}" if _number(v) else v for v in combination) or None
                 ax.plot(xs[members], worst[members], "o-", lw=1, ms=4, label=name)
-            ax.set_xlabel(textwrap.fill(f"{key} ({_unit(key, manifest)})", 70), fontsize=9)
-            ax.set_ylabel(textwrap.fill(f"{label}, largest of {len(columns)} ({unit})", 45), fontsize=9)
+                if len(set(items)) > 1:  # say at each point whose value it is
+                    for i in members:
+                        ax.annotate(items[i], (xs[i], worst[i]), xytext=(3, 3), textcoords="offset points", fontsize=6)
+            whose = f": {items[0]} throughout" if len(set(items)) == 1 else ", named at each point"
+            ax.set_xlabel(textwrap.fill(_label(key, manifest), 70), fontsize=9)
+            ax.set_ylabel(textwrap.fill(f"{label} ({unit}), largest of {len(columns)}{whose}", 55), fontsize=9)
             ax.grid(alpha=0.3)
             if others:
-                title = ", ".join(f"{_short(k)} ({_unit(k, manifest)})" for k in others)
+                title = ", ".join(_label(k, manifest) for k in others)
                 ax.legend(fontsize=7, title="\n".join(textwrap.wrap(title, 50)), title_fontsize=7)
             name = "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in f"{kind}__vs__{key}") + ".png"
             path = directory / name
@@ -457,9 +462,9 @@ def _number(text: str) -> bool:
     return True
 
 
-def _short(key: str) -> str:
-    """A varied key without its table prefix, for legends."""
-    return key.removeprefix("parameters.")
+def _label(key: str, manifest: dict) -> str:
+    """A varied key as the axes and the legends name it: the key and its unit."""
+    return f"{key} ({_unit(key, manifest)})"
 
 
 def _unit(key: str, manifest: dict) -> str:

@@ -458,11 +458,34 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
     return -1
 
 
+P_NORM = 8.0  # exponent of the p-norm outputs (runtime/sensitivities.py): a smooth stand-in for a peak
+
+
+@numba.njit(cache=True)
+def _sums(w, y, square):
+    """square[0] += w y^2 (the rms), square[1] += w max(y, 0)^P_NORM (the p-norm), per signal."""
+    for k in range(y.size):
+        square[0, k] += w[k] * y[k] * y[k]
+        if y[k] > 0.0:
+            square[1, k] += w[k] * y[k] ** P_NORM
+
+
+@numba.njit(cache=True)
+def _slopes(w, y, dY, cross):
+    """cross[0, k] += w y dy/dp, cross[1, k] += w max(y, 0)^(P_NORM - 1) dy/dp: the sums' derivatives over p."""
+    for k in range(y.size):
+        g0, g1 = w[k] * y[k], w[k] * y[k] ** (P_NORM - 1.0) if y[k] > 0.0 else 0.0
+        for j in range(dY.shape[0]):
+            cross[0, k, j] += g0 * dY[j, k]
+            cross[1, k, j] += g1 * dY[j, k]
+
+
 @numba.njit(cache=True)
 def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes, carbody,
             rows, window, square, cross):
     """Steps times (the primal in place on u, v, a; the P tangents on du, dv, da (P, size)) and, at the
-    recorded steps ``rows`` (window weights window[row]), sums square += w y^2 and cross[:, j] += w y dy_j.
+    recorded steps ``rows`` (window weights window[row]), sums the outputs' norms (:func:`_sums`) into square
+    and cross.
     Returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
     Pn = du.shape[0]
@@ -471,7 +494,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
-    y, dY = np.empty(square.size), np.empty((Pn, square.size))
+    y, dY = np.empty(square.shape[1]), np.empty((Pn, square.shape[1]))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
@@ -483,7 +506,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         recorded = row < rows.size and rows[row] == i
         if recorded:
-            square += window[row] * y * y
+            _sums(window[row], y, square)
         if Pn:  # every direction's step at once, with the same operator
             _rhs(veh, trk, s, wk, du, dv, da, nq, f_q, w, b_A)
             f_q += loads[:, :nq]
@@ -496,7 +519,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
             _newmark_update(du[j], dv[j], da[j], new, nq + N, s)
         if recorded:
             _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
-            cross += (window[row] * y)[:, None] * dY.T
+            _slopes(window[row], y, dY, cross)
             row += 1
     return -1
 
@@ -784,7 +807,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
     P, D, new = np.empty(W), np.empty(W), np.empty(u.size)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, n + 2 * W))
-    y, dY = np.empty(square.size), np.empty((Pn, square.size))
+    y, dY = np.empty(square.shape[1]), np.empty((Pn, square.shape[1]))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     lu, pivots = np.empty((W, W)), np.zeros(W, dtype=np.int64)
     row = 0
@@ -803,14 +826,14 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
         _contact_factor(wk, D, lu, pivots)
         recorded = row < rows.size and rows[row] == i
         if recorded:
-            square += window[row] * y * y
+            _sums(window[row], y, square)
         for j in range(Pn):
             _tangent_hertz(veh, trk, s, wk, nq, du[j], dv[j], da[j], loads[j], D, lu, pivots, new)
             _newmark_update(du[j], dv[j], da[j], new, n, s)
         if recorded:  # the wheel forces' tangent: dP = D ddelta + p_G
             _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P,
                              D * du[:, n:] + loads[:, n + W:], R_p, S_p, dY)
-            cross += (window[row] * y)[:, None] * dY.T
+            _slopes(window[row], y, dY, cross)
             row += 1
     return -1
 

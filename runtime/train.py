@@ -22,8 +22,11 @@ class Train:
     speed: float  # m/s
     dofs: tuple[str, ...]  # "<vehicle index>:<DOF name>"
     wheels: tuple[str, ...]  # "<vehicle index>:<wheel name>", front to back
-    carbody_dof: np.ndarray  # index in q of each vehicle's first car-body bounce
+    carbodies: tuple[str, ...]  # every car body, front to back: "<k>:<vehicle name>", or "<k>:<name>.<body>" of several
+    carbody_dof: np.ndarray  # index in q of each car body's bounce
     carbody_pitch_dof: np.ndarray
+    carbody_vehicle: np.ndarray  # vehicle index of each car body
+    carbody_offset: np.ndarray  # m, each car body's centre from its vehicle's reference (first car-body centre)
     M: np.ndarray
     C: np.ndarray
     K: np.ndarray
@@ -43,7 +46,7 @@ def assemble(names, modules, parameters, speed: float, start: float) -> Train:
     """Stack the vehicles; ``parameters[k]`` is the parameter vector of car k."""
     blocks = {k: [] for k in ("M", "C", "K", "Kc", "Cc")}
     wheel = {k: [] for k in ("x0", "m", "k1", "c1", "P")}
-    dofs, wheels, carbody, pitch = [], [], [], []
+    dofs, wheels, bodies, carbody, pitch, owner, body_offset = [], [], [], [], [], [], []
     front, offset = start, 0
     for k, (mod, p) in enumerate(zip(modules, parameters)):
         for key, fn in (("M", mod.mass_matrix), ("C", mod.damping_matrix), ("K", mod.stiffness_matrix),
@@ -57,15 +60,23 @@ def assemble(names, modules, parameters, speed: float, start: float) -> Train:
         wheel["P"].append(mod.static_wheel_loads(p))
         dofs += [f"{k}:{d}" for d in mod.DOFS]
         wheels += [f"{k}:{w}" for w in mod.WHEELS]
-        bounce = next(i for i, d in enumerate(mod.DOFS) if d.startswith("carbod") and d.endswith(".bounce"))
-        carbody.append(offset + bounce)
-        pitch.append(offset + mod.DOFS.index(mod.DOFS[bounce].replace(".bounce", ".pitch")))
+        for i, dof in enumerate(mod.DOFS):
+            if dof.startswith("carbod") and dof.endswith(".bounce"):
+                body = dof[: -len(".bounce")]
+                several = sum(d.startswith("carbod") and d.endswith(".bounce") for d in mod.DOFS) > 1
+                bodies.append(f"{k}:{mod.NAME}.{body}" if several else f"{k}:{mod.NAME}")
+                carbody.append(offset + i)
+                pitch.append(offset + mod.DOFS.index(f"{body}.pitch"))
+                owner.append(k)
+                name = f"{body}.offset"  # the first car body is the reference: no offset parameter
+                body_offset.append(float(p[mod.PARAMETERS.index(name)]) if name in mod.PARAMETERS else 0.0)
         offset += len(mod.DOFS)
         front -= mod.LENGTH
     cat = lambda key: np.concatenate([np.asarray(x, dtype=float).ravel() for x in wheel[key]])  # noqa: E731
     return Train(
         names=tuple(names), modules=tuple(modules), parameters=tuple(parameters), speed=float(speed),
-        dofs=tuple(dofs), wheels=tuple(wheels), carbody_dof=np.array(carbody), carbody_pitch_dof=np.array(pitch),
+        dofs=tuple(dofs), wheels=tuple(wheels), carbodies=tuple(bodies), carbody_dof=np.array(carbody),
+        carbody_pitch_dof=np.array(pitch), carbody_vehicle=np.array(owner), carbody_offset=np.array(body_offset),
         M=scipy.linalg.block_diag(*blocks["M"]), C=scipy.linalg.block_diag(*blocks["C"]),
         K=scipy.linalg.block_diag(*blocks["K"]), Kc=scipy.linalg.block_diag(*blocks["Kc"]),
         Cc=scipy.linalg.block_diag(*blocks["Cc"]), x0=cat("x0"), wheel_mass=cat("m"), wheel_stiffness=cat("k1"),

@@ -21,7 +21,8 @@ class Smooth:
 def moving_force(track, force, speed, x0, dt, steps, probes):
     one, none = np.eye(1), np.zeros((1, 1))
     train = Train(names=("force",), modules=(), parameters=(), speed=speed, dofs=("0:dummy",), wheels=("0:load",),
-                  carbody_dof=np.array([0]), carbody_pitch_dof=np.array([0]), M=one, C=none, K=one, Kc=none, Cc=none,
+                  carbodies=("0:dummy",), carbody_dof=np.array([0]), carbody_pitch_dof=np.array([0]),
+                  carbody_vehicle=np.array([0]), carbody_offset=np.array([0.0]), M=one, C=none, K=one, Kc=none, Cc=none,
                   x0=np.array([x0]), wheel_mass=np.zeros(1), wheel_stiffness=np.zeros(1), wheel_damping=np.zeros(1),
                   static_load=np.array([force]))
     coupling = Coupling(train, track, Smooth())

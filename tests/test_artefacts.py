@@ -152,7 +152,7 @@ def test_the_default_window_and_which_samples_count():
     owner = np.array([int(w.split(":")[0]) for w in ds.wheel.values])
     vehicle = np.stack([wheel[:, owner == k].all(axis=1) for k in range(2)], axis=1)
     assert np.array_equal(ds.in_window_wheel.values == 1, wheel)
-    assert np.array_equal(ds.in_window_vehicle.values == 1, vehicle)
+    assert np.array_equal(ds.in_window_carbody.values == 1, vehicle)  # one car body each
     assert np.array_equal(ds.in_window_probe.values == 1, wheel.any(axis=1))
     assert wheel.any() and not wheel.all() and vehicle[:, 1].any()
     # in half a second the coach never has all its wheels inside: its indices are "not counted", not 0 or pass

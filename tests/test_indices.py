@@ -102,15 +102,30 @@ def test_rail_deflection_is_the_modal_sum():
 def test_limits_rows_with_sources_and_pass_fail():
     assert all(lim.index in ix.INDICES and lim.source for lim in ix.LIMITS)
     rows = ix.assess({"wheel_unloading_rate_peak": 0.62, "wk_rms": 0.3, "sperling_w": 2.6})
-    assert [r["index"] for r in rows] == ["sperling_w"] * 3 + ["wk_rms"] + ["wheel_unloading_rate_peak"] * 4
+    assert [r["index"] for r in rows] == ["sperling_w"] + ["wk_rms"] + ["wheel_unloading_rate_peak"] * 4
     unloading = {(r["limit"], r["source"]): r["pass"] for r in rows if r["index"] == "wheel_unloading_rate_peak"}
     assert unloading == {(0.6, "TB 10621-2014"): False, (0.6, "GB 5599-85"): False, (0.65, "GB 5599-85"): True,
                          (0.8, "TB 10761-2013"): True}
-    assert [r["pass"] for r in rows if r["index"] == "sperling_w"] == [False, True, True]
-    assert rows[3] == {"index": "wk_rms", "value": 0.3, "unit": "m/s^2", "limit": None, "level": None,
-                       "source": None, "pass": None}
+    assert rows[1] == {"index": "wk_rms", "value": 0.3, "unit": "m/s^2", "limit": None, "level": None,
+                       "source": None, "pass": None, "graded": False, "grade": None}
     with pytest.raises(KeyError, match="unknown indices"):
         ix.assess({"sperling": 2.0})
+
+
+@pytest.mark.parametrize("w, grade, text, passes", [
+    (2.4, "excellent", "excellent (W <= 2.5, GB 5599-85)", True),
+    (2.734, "good", "good (2.5 < W <= 2.75, GB 5599-85)", True),  # the coach of the issue: good, not a failure
+    (2.75, "good", "good (2.5 < W <= 2.75, GB 5599-85)", True),
+    (2.9, "acceptable", "acceptable (2.75 < W <= 3, GB 5599-85)", True),
+    (3.2, None, "beyond acceptable (W > 3, GB 5599-85)", False),
+])
+def test_a_graded_index_reads_as_its_grade_and_fails_only_beyond_the_last(w, grade, text, passes):
+    row, = ix.assess({"sperling_w": w})
+    assert (row["grade"], row["level"], row["pass"], row["limit"]) == (grade, text, passes, 3.0)
+    comfort = {r["source"]: r for r in ix.assess({"carbody_acceleration_peak": 1.1})}
+    assert comfort["EN 1990 Annex A2 (A2.4.4.3)"]["level"] == "good comfort (1 < a <= 1.3, EN 1990 Annex A2 (A2.4.4.3))"
+    assert comfort["TB 10621-2014"]["pass"] and comfort["TB 10621-2014"]["grade"] is None  # a limit, not a grade
+    assert not next(r for r in ix.assess({"carbody_acceleration_peak": 1.4}) if r["source"] == "TB 10621-2014")["pass"]
 
 
 def test_psd_plot_is_written(tmp_path):

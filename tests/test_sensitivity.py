@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import runtime
-from runtime import compiled, irregularity, scenario, tangent
+from runtime import compiled, irregularity, results, scenario, tangent
 from runtime import sensitivities as S
 from runtime.cli import main
 from runtime.coupling import StructuredStepper
@@ -58,17 +58,28 @@ def fe_case(formulation="paper", correction=True):
                 output={"probes": [6.0], "window": [0.0, 12.0]})
 
 
+def written_out(ds, outputs):
+    """The outputs over a simulation's samples in the window, written out here: the rms, or the p-norm (p = 8) of
+    the positive part (runtime/sensitivities.py)."""
+    counted = {"carbody": ds.in_window_carbody.values, "wheel": ds.in_window_wheel.values,
+               "probe": np.repeat(ds.in_window_probe.values[:, None], ds.sizes["probe"], axis=1)}
+    out = []
+    for o in outputs:
+        y, w = ds[S.SIGNALS[o]].values, counted[S.OUTPUTS[o]]
+        if o.endswith("_pnorm"):
+            out.append(((np.maximum(y, 0) ** 8 * w).sum(axis=0) / w.sum(axis=0)) ** (1 / 8))
+        else:
+            out.append(np.sqrt((y**2 * w).sum(axis=0) / w.sum(axis=0)))
+    return np.concatenate(out)
+
+
 def central_difference(sc, name, value, h):
     """dJ/dp by central differences D(h) = (J(p + h) - J(p - h)) / 2h, Richardson-extrapolated,
     (4 D(h) - D(2h)) / 3 (error O(h^4)); each J the rms over the time samples of runtime.simulate."""
     key = name if name.startswith(("train.", "track.", "contact.")) else f"parameters.{name}"
 
     def J(x):
-        ds = simulate(sc.replaced({key: x}))
-        counted = {"vehicle": ds.in_window_vehicle.values, "wheel": ds.in_window_wheel.values,
-                   "probe": np.repeat(ds.in_window_probe.values[:, None], ds.sizes["probe"], axis=1)}
-        return np.concatenate([np.sqrt((ds[S.SIGNALS[o]].values ** 2 * counted[S.OUTPUTS[o]]).sum(axis=0)
-                                       / counted[S.OUTPUTS[o]].sum(axis=0)) for o in OUTPUTS])
+        return written_out(simulate(sc.replaced({key: x})), OUTPUTS)
 
     D = [(J(value + k * h) - J(value - k * h)) / (2 * k * h) for k in (1, 2)]
     return (4 * D[0] - D[1]) / 3
@@ -79,7 +90,7 @@ def flat(result, part, name=None):
     return np.concatenate([result[part][o] if name is None else result[part][o][name] for o in OUTPUTS])
 
 
-STEPS = {"track.bending_stiffness": 1e-2, "track.foundation_stiffness": 1e-3, "track.mass_per_length": 1e-3,
+STEPS = {"track.bending_stiffness": 5e-3, "track.foundation_stiffness": 1e-3, "track.mass_per_length": 1e-3,
          "contact.hertz_constant": 1e-3, "contact.wheel_radius": 1e-3}  # relative; others 1e-4
 
 
@@ -446,3 +457,30 @@ def test_fe_track_without_the_correction_and_with_hertz_contact(track, monkeypat
     sc = scenario.load(data)
     names = ["track.damping_ratio", "two_axle_wagon.wheelsets[0].primary.stiffness", "two_axle_wagon.carbody.mass"]
     check_against_differences(sc, runtime.sensitivity(sc, wrt=names, of=OUTPUTS), names)
+
+
+def test_the_p_norms_derivative_is_what_central_differences_converge_to():
+    """The p-norm (p = 8) of the unloading rate and of the rail deflection: the error of central differences
+    against the exact derivative falls as h^4 (Richardson-extrapolated differences), the order fitted over
+    three steps, so the exact value is their limit."""
+    sc = scenario.load(base(contact=HERTZ))
+    of = ["wheel_unloading_rate_pnorm", "rail_deflection_pnorm"]
+    name, value = "track.bending_stiffness", 1.33e7
+    result = runtime.sensitivity(sc, wrt=[name], of=of, mode="forward")
+    exact = np.concatenate([result["gradient"][o][name] for o in of])
+    J = np.concatenate([result["value"][o] for o in of])
+    peaks = results.summary(simulate(sc))
+    counted = [v is not None for v in peaks["peak_wheel_unloading_rate"].values()]
+    assert np.all(np.array(result["value"]["wheel_unloading_rate_pnorm"])[counted] <=
+                  np.array([v for v in peaks["peak_wheel_unloading_rate"].values() if v is not None]))  # a norm <= peak
+
+    steps = np.array([2e-2, 1e-2, 5e-3])
+    errors = []
+    for rel in steps:
+        D = [(written_out(simulate(sc.replaced({name: value * (1 + k * rel)})), of)
+              - written_out(simulate(sc.replaced({name: value * (1 - k * rel)})), of)) / (2 * k * rel * value)
+             for k in (1, 2)]
+        errors.append(np.max(np.abs((4 * D[0] - D[1]) / 3 - exact) * value / J))
+    order = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    assert 3.5 < order < 4.5, (order, errors)
+

@@ -226,7 +226,7 @@ def test_result_file_and_summary(tmp_path):
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     ds = xr.open_dataset(out, engine="h5netcdf")
-    assert ds.carbody_acceleration.dims == ("time", "vehicle")
+    assert ds.carbody_acceleration.dims == ("time", "carbody")
     assert ds.wheel_load.dims == ("time", "wheel") and ds.wheel[0].item() == "0:bogies[0].wheelsets[0]"
     assert ds.rail_deflection.dims == ("time", "probe") and ds.displacement.dims == ("time", "dof")
     assert ds.modal_coordinate.dims == ("time", "mode")
@@ -239,7 +239,7 @@ def test_result_file_and_summary(tmp_path):
     dt = float(ds.time[1] - ds.time[0])
     second = (pitch[2:] - 2 * pitch[1:-1] + pitch[:-2]) / dt**2
     recorded = ds.carbody_pitch_acceleration.values[1:-1, 0]
-    assert ds.carbody_pitch_acceleration.dims == ("time", "vehicle") and ds.carbody_pitch_acceleration.attrs["units"] == "rad/s^2"
+    assert ds.carbody_pitch_acceleration.dims == ("time", "carbody") and ds.carbody_pitch_acceleration.attrs["units"] == "rad/s^2"
     assert np.abs(second - recorded).max() < 0.01 * np.abs(recorded).max()
     assert set(json.loads(ds.attrs["vehicle_models"])) == {"china_star_power_car", "double_deck_coach"}
     # the unloading rate is (P_static - P) / P_static, Eq. (20) with the codes' sign

@@ -45,8 +45,9 @@ def factor(track):
     """Sparse LU of K over the free DOFs. K is symmetric positive definite (fixed bottom, pinned rail
     ends), so SuperLU's symmetric mode (diagonal pivots, minimum degree on K + K^T) is stable and
     halves the fill of the default ordering."""
+    k = track.free_matrices[0]  # assembled first (its own message), then factored
     progress.stage(f"FE section: factoring K ({track.grid.free_dofs} free DOFs)")
-    return splu(track.free_matrices[0], permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+    return splu(k, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                 options={"SymmetricMode": True})
 
 

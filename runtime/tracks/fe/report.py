@@ -50,13 +50,13 @@ def plot_modes(track, path, count: int = 6) -> None:
 
     g, mesh = track.grid, track.mesh
     count = min(count, len(track.omega))
-    fig, axes = plt.subplots(count + 1, 1, figsize=(10, 1.2 + 1.9 * (count + 1)), constrained_layout=True)
+    fig, axes = plt.subplots(count + 1, 1, figsize=(10, 1.2 + 1.9 * (count + 1)), layout="constrained")
     xs = np.linspace(0, track.length, 20 * len(g.rail_x))
     phi = track.shapes(xs)[0]
     for n in range(count):
         axes[0].plot(xs, phi[n], label=f"mode {n + 1}: {track.omega[n] / (2 * np.pi):.2f} Hz")
     axes[0].set(xlabel="x (m)", ylabel="rail deflection (1/sqrt(kg))", title="mode shapes at the rail (downward +)")
-    axes[0].legend(fontsize="small", ncol=3, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    axes[0].legend(fontsize="small", ncol=3, loc="upper right", framealpha=0.7)
     tops = np.concatenate([[0.0], np.cumsum([layer.thickness for layer in track.layers])])
     for z in track.zones:
         axes[0].axvspan(z.start, z.end, color="0.9", zorder=0)
@@ -71,7 +71,7 @@ def plot_modes(track, path, count: int = 6) -> None:
             ax.add_patch(matplotlib.patches.Rectangle((z.start, tops[k]), z.end - z.start, tops[k + 1] - tops[k],
                                                       fill=False, ls="--", lw=0.8, color="k"))
         ax.invert_yaxis()
-        fig.colorbar(image, ax=ax, label="1/sqrt(kg)")
+        fig.colorbar(image, ax=ax, label="1/sqrt(kg)", fraction=0.03, pad=0.01)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
