@@ -79,24 +79,31 @@ def main():
         track, km, every, folder = args.child
         print(json.dumps(child(track, float(km), int(every), folder)))
         return
+    runs(args.km, args.fe_km, args.every)
+
+
+def runs(km: list[float], fe_km: list[float], every: int = 10) -> list[dict]:
+    """Each run in a child process (its peak memory its own), printed; the records of the children."""
     cache = tempfile.TemporaryDirectory()  # the FE segments' modes: solved in this benchmark, not the user's
     env = os.environ | {"VTSGEN_CACHE": os.environ.get("VTSGEN_CACHE", cache.name)}
-    for track, distances in (("beam", args.km), ("fe", args.fe_km)):
+    records = []
+    for track, distances in (("beam", km), ("fe", fe_km)):
         first = None
-        for km in distances:
+        for distance in distances:
             with tempfile.TemporaryDirectory() as folder:
-                run = subprocess.run([sys.executable, __file__, "--child", track, str(km), str(args.every), folder],
+                run = subprocess.run([sys.executable, __file__, "--child", track, str(distance), str(every), folder],
                                      capture_output=True, text=True, env=env)
             if run.returncode:
                 sys.exit(run.stderr)
-            r = json.loads(run.stdout.splitlines()[-1])
+            r = json.loads(run.stdout.splitlines()[-1]) | {"track": track}
+            records.append(r)
             per_km = r["wall"] / r["km"]
             first = first or per_km
-            print(f"{track:4s} {km:5g} km: segment {r['length']:.0f} m, {r['modes']} modes, {r['segments']} segments "
-                  f"({r['models']} models); wall {r['wall']:7.1f} s, {per_km:6.1f} s/km ({per_km / first:.2f} of the "
-                  f"first), real-time factor {r['simulated'] / r['wall']:.2f}; file {r['file'] / 2**20:.0f} MiB, "
+            print(f"{track:4s} {distance:5g} km: segment {r['length']:.0f} m, {r['modes']} modes, {r['segments']} "
+                  f"segments ({r['models']} models); wall {r['wall']:7.1f} s, {per_km:6.1f} s/km ({per_km / first:.2f} "
+                  f"of the first), real-time factor {r['simulated'] / r['wall']:.2f}; file {r['file'] / 2**20:.0f} MiB, "
                   f"peak memory {r['peak'] / 2**30:.2f} GiB", flush=True)
-
+    return records
 
 if __name__ == "__main__":
     main()

@@ -48,7 +48,9 @@ def timed(fn):
     return time.perf_counter() - start
 
 
-def cost(steps: int) -> None:
+def cost(steps: int) -> dict:
+    """Seconds of one simulation and of the gradients ("3 auto", "1 forward", "1 reverse": outputs, mode),
+    best of interleaved repeats, printed."""
     sc = scenario.load(scenario.load(REFERENCE).replaced({"solver.duration": steps * 1e-4}))
     print(f"reference train, {sc.steps} steps, {len(PARAMETERS)} parameters")
     with threadpool_limits(limits=1):
@@ -63,22 +65,24 @@ def cost(steps: int) -> None:
             for outputs, mode in cases:
                 seconds = timed(lambda: runtime.sensitivity(sc, wrt=PARAMETERS, of=list(outputs), mode=mode))
                 best[outputs, mode] = min(best[outputs, mode], seconds)
-        compiled = best["simulation"]
-        print(f"simulation, default (compiled) stepper: {compiled:6.2f} s  ({compiled / sc.steps * 1e6:5.0f} us/step)")
-        for outputs, mode in cases:
-            seconds = best[outputs, mode]
-            label = f"{len(outputs)} outputs" if len(outputs) > 1 else outputs[0]
-            print(f"gradient of {label:24s} {mode:7s}: {seconds:6.2f} s  ({seconds / sc.steps * 1e6:5.0f} us/step)  "
-                  f"{seconds / compiled:5.2f} x one simulation (target <= 3)")
+    compiled = best["simulation"]
+    print(f"simulation, default (compiled) stepper: {compiled:6.2f} s  ({compiled / sc.steps * 1e6:5.0f} us/step)")
+    for outputs, mode in cases:
+        seconds = best[outputs, mode]
+        label = f"{len(outputs)} outputs" if len(outputs) > 1 else outputs[0]
+        print(f"gradient of {label:24s} {mode:7s}: {seconds:6.2f} s  ({seconds / sc.steps * 1e6:5.0f} us/step)  "
+              f"{seconds / compiled:5.2f} x one simulation (target <= 3)")
+    return {"steps": sc.steps, "simulation": compiled, **{f"{len(o)} {m}": best[o, m] for o, m in cases}}
 
 
-def memory(steps: int) -> None:
-    """In a child process: the reverse sweep over ``steps`` steps; prints its peak RSS."""
+def memory(steps: int) -> dict:
+    """In a child process: the reverse sweep over ``steps`` steps; prints its peak RSS, returns the child's record."""
     run = subprocess.run([sys.executable, __file__, "--child", str(steps)], capture_output=True, text=True, check=True)
     child = json.loads(run.stdout.splitlines()[-1])
     print(f"reverse sweep over {child['steps']} steps (all its states would be {child['state_bytes'] / 2**20:.0f} MiB): "
           f"{child['seconds']:.0f} s, peak RSS {child['peak'] / 2**30:.2f} GiB "
           f"(before the sweep {child['before'] / 2**30:.2f} GiB; target < 1 GiB)")
+    return child
 
 
 def child(steps: int) -> None:

@@ -49,13 +49,15 @@ def reference(track: str) -> scenario.Scenario:
     return sc
 
 
-def ballasted_against_fe(steps: int) -> None:
-    """The compiled default step on the ballasted track against the FE track, the same train and 200 modes each."""
+def ballasted_against_fe(steps: int) -> dict:
+    """The compiled default step on the ballasted track against the FE track, the same train and 200 modes each:
+    seconds per step of each, printed."""
     with threadpool_limits(limits=1):
         cost = timed({track: prepared(CompiledStepper, reference(track)) for track in ("fe", "ballasted")}, steps)
     for track, t in cost.items():
         print(f"  {track:9s} track, 200 modes: {t * 1e6:7.1f} us/step")
     print(f"  the ballasted track's step costs {cost['ballasted'] / cost['fe']:.2f} x the FE track's")
+    return cost
 
 
 def timed(steppers: dict, steps: int, repeats: int = 7) -> dict:
@@ -77,6 +79,33 @@ def prepared(stepper_class, sc):
     return stepper, u, v, a
 
 
+def measure(track: str, steps: int) -> dict:
+    """Seconds per step of the dense baseline, the NumPy and the compiled structured steps (default
+    configuration), of the compiled step in each (formulation, static correction) and with Hertz contact; and
+    the compiled step's largest relative difference from the baseline after ``steps`` steps."""
+    sc = reference(track)
+    coupling, _ = build(sc)
+    with threadpool_limits(limits=1):
+        methods = timed({name: prepared(cls, sc) for name, cls in (("dense baseline", DenseStepper),
+                                                                   ("structured NumPy", StructuredStepper))},
+                        steps, repeats=3)
+        configurations = {(f, c): prepared(CompiledStepper, sc.replaced({"solver.formulation": f,
+                                                                         "track.static_correction": c}))
+                          for f in ("paper", "full") for c in (False, True)}
+        configurations["hertz"] = prepared(CompiledStepper, sc.replaced({"contact.model": "hertz"}))
+        compiled = timed(configurations, 10 * steps)
+        hertz = compiled.pop("hertz")
+        finals = {}
+        for name, cls in (("dense baseline", DenseStepper), ("compiled", CompiledStepper)):
+            stepper, u, v, a = prepared(cls, sc)
+            finals[name] = stepper.advance(0, steps, u, v, a, steps)[0]
+    methods["compiled"] = compiled[("full", True)]
+    scale = np.abs(finals["dense baseline"]).max()
+    return {"dt": sc.dt, "vehicles": len(sc.modules), "nq": coupling.nq, "modes": coupling.N, "wheels": coupling.W,
+            "methods": methods, "compiled": compiled, "hertz": hertz,
+            "difference": float(np.abs(finals["compiled"] - finals["dense baseline"]).max() / scale)}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--track", choices=("beam", "fe", "ballasted"), default="beam",
@@ -87,32 +116,15 @@ def main():
         print("reference train, compiled default step (full formulation, static correction), one BLAS thread:")
         ballasted_against_fe(10 * args.steps)
         return
-    sc = reference(args.track)
-    coupling, _ = build(sc)
-    print(f"reference train on the {args.track} track: {len(sc.modules)} vehicles, {coupling.nq} vehicle DOFs, "
-          f"{coupling.N} modes, {coupling.W} wheels, dt = {sc.dt} s, one BLAS thread")
-    with threadpool_limits(limits=1):
-        methods = timed({name: prepared(cls, sc) for name, cls in (("dense baseline", DenseStepper),
-                                                                   ("structured NumPy", StructuredStepper))},
-                        args.steps, repeats=3)
-        configurations = {(f, c): prepared(CompiledStepper, sc.replaced({"solver.formulation": f,
-                                                                         "track.static_correction": c}))
-                          for f in ("paper", "full") for c in (False, True)}
-        configurations["hertz"] = prepared(CompiledStepper, sc.replaced({"contact.model": "hertz"}))
-        compiled = timed(configurations, 10 * args.steps)
-        hertz = compiled.pop("hertz")
-        finals = {}
-        for name, cls in (("dense baseline", DenseStepper), ("compiled", CompiledStepper)):
-            stepper, u, v, a = prepared(cls, sc)
-            finals[name] = stepper.advance(0, args.steps, u, v, a, args.steps)[0]
-    methods["compiled"] = compiled[("full", True)]
+    r = measure(args.track, args.steps)
+    print(f"reference train on the {args.track} track: {r['vehicles']} vehicles, {r['nq']} vehicle DOFs, "
+          f"{r['modes']} modes, {r['wheels']} wheels, dt = {r['dt']} s, one BLAS thread")
+    methods, compiled, hertz = r["methods"], r["compiled"], r["hertz"]
     print("default configuration (full formulation, static correction):")
     for name, t in methods.items():
         print(f"  {name:18s} {t * 1e6:9.1f} us/step  speed-up {methods['dense baseline'] / t:7.1f}x  "
-              f"real-time factor {sc.dt / t:6.2f}")
-    scale = np.abs(finals["dense baseline"]).max()
-    print(f"  compiled against the baseline after {args.steps} steps: max relative difference "
-          f"{np.abs(finals['compiled'] - finals['dense baseline']).max() / scale:.1e}")
+              f"real-time factor {r['dt'] / t:6.2f}")
+    print(f"  compiled against the baseline after {args.steps} steps: max relative difference {r['difference']:.1e}")
     base = compiled[("paper", False)]
     print("compiled step by configuration:")
     for (formulation, correction), t in compiled.items():

@@ -40,22 +40,28 @@ window = [0.0, 40.0]
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, nargs="+", default=[50, 500])
-    args = parser.parse_args()
+    measure(parser.parse_args().cases)
+
+
+def measure(counts: list[int]) -> dict:
+    """{"startup": s, n: s a case beyond the start-up}, printed."""
+    out = {}
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "tiny.toml"
         path.write_text(SCENARIO)
         start = time.perf_counter()
         sweep.sweep(path, ["train.speed_kmh=100"], Path(folder) / "warm", workers=2, progress=False)
-        startup = time.perf_counter() - start
+        out["startup"] = startup = time.perf_counter() - start
         print(f"a sweep of one case (the cluster's start-up, mostly): {startup:.1f} s")
-        for n in args.cases:
+        for n in counts:
             speeds = ",".join(f"{100 + 0.01 * i:.2f}" for i in range(n))
             start = time.perf_counter()
             sweep.sweep(path, [f"train.speed_kmh={speeds}"], Path(folder) / f"sweep{n}", workers=2, progress=False)
             wall = time.perf_counter() - start
-            print(f"{n:5d} cases: {wall:6.1f} s in all, {1e3 * (wall - startup) / n:6.1f} ms a case beyond the start-up "
+            out[n] = (wall - startup) / n
+            print(f"{n:5d} cases: {wall:6.1f} s in all, {1e3 * out[n]:6.1f} ms a case beyond the start-up "
                   "(2 workers)")
-
+    return out
 
 if __name__ == "__main__":
     main()

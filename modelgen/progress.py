@@ -42,9 +42,26 @@ def stage(text: str) -> None:
 
 
 def bar(total: int, unit: str, desc: str | None = None):
-    """A tqdm bar over ``total`` ``unit``s (disabled unless progress is shown)."""
+    """A tqdm bar over ``total`` ``unit``s (disabled unless progress is shown). Its rate and time left come
+    from the latest interval only, and are shown once the bar has moved twice (and at its end): what runs before
+    the first move (a compilation, a factorisation) is not the work's pace."""
     from tqdm import tqdm
 
+    class Bar(tqdm):
+        moves = 0
+
+        def update(self, n=1):
+            self.moves += 1
+            if self.moves == 2:
+                self.bar_format = None  # tqdm's default: with rate and time left
+            return super().update(n)
+
+        def close(self):
+            if self.moves:  # the whole work's average at the end
+                self.bar_format = None
+            super().close()
+
     size = shutil.get_terminal_size((80, 24))
-    return tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, disable=not shown(), ncols=min(size.columns or 80, 120),
-                nrows=size.lines or 24, mininterval=0.25, unit_scale=True)
+    return Bar(total=total, unit=unit, desc=desc, file=sys.stderr, disable=not shown(), ncols=min(size.columns or 80, 120),
+               nrows=size.lines or 24, mininterval=0.25, unit_scale=True, smoothing=1.0,
+               bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]")

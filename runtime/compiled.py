@@ -31,7 +31,6 @@ from __future__ import annotations
 
 from collections import namedtuple
 from dataclasses import dataclass
-from pathlib import Path
 
 import numba
 import numpy as np
@@ -40,6 +39,7 @@ from numba.core import types
 from numba.experimental import structref
 
 from modelgen.errors import SimulationError
+from runtime.compiling import first_call
 from runtime.contact import MAX_ITERATIONS, backward, cholesky, forward, solve_compression
 from runtime.coupling import StructuredStepper, contact_tolerance
 
@@ -220,7 +220,6 @@ class CompiledStepper(StructuredStepper):
 
     def __init__(self, coupling, newmark):
         super().__init__(coupling, newmark)
-        _announce_compilation()
         self.vehicle, self.track, self.step_constants = run_constants(coupling, newmark, self)
         if coupling.contact is not None:
             self.hertz = np.array([coupling.contact.constant, contact_tolerance(coupling), MAX_ITERATIONS])
@@ -249,9 +248,10 @@ class CompiledStepper(StructuredStepper):
         if c.contact is not None:
             out["delta"] = np.empty((rows.size, c.W))
             status = np.zeros(1, dtype=np.int64)
-            failed = _advance_hertz(times, r, u, v, a, c.nq, self.vehicle, self.track, self.step_constants, wk,
-                                    self.static_compression, self.hertz, rows, out["u"], out["acc"], out["vel"],
-                                    out["P"], out["z"], out["delta"], status)
+            with first_call((_advance_hertz,), "the stepper with Hertz contact"):
+                failed = _advance_hertz(times, r, u, v, a, c.nq, self.vehicle, self.track, self.step_constants, wk,
+                                        self.static_compression, self.hertz, rows, out["u"], out["acc"], out["vel"],
+                                        out["P"], out["z"], out["delta"], status)
             if status[0] == 2:
                 step = i0 + failed + 1
                 raise SimulationError(f"the Hertz contact did not converge at step {step} (t = {step * self.newmark.dt:.6g} "
@@ -262,25 +262,12 @@ class CompiledStepper(StructuredStepper):
             load_q = np.ascontiguousarray(r @ tr.Kc.T + V * (dr @ tr.Cc.T))
             load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
                                           - V**2 * tr.wheel_mass * ddr)
-            failed = _advance(times, r, dr, ddr, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
-                              self.step_constants, wk, rows, out["u"], out["acc"], out["vel"], out["P"], out["z"])
+            with first_call((_advance,), "the stepper"):
+                failed = _advance(times, r, dr, ddr, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
+                                  self.step_constants, wk, rows, out["u"], out["acc"], out["vel"], out["P"], out["z"])
         if failed >= 0:
             out = {key: value[rows < failed] for key, value in out.items()}
         return u, v, a, out, failed
-
-
-def _announce_compilation() -> None:
-    """A one-line notice before the first compilation of the kernel on this install (Numba then caches it
-    on disk beside this module, so later processes load it). Read from Numba's cache index; silent when
-    that cannot be told."""
-    from modelgen import progress
-
-    try:
-        first = not _advance.signatures and not Path(_advance._cache._cache_file._index_path).exists()
-    except AttributeError:  # another Numba: no notice
-        return
-    if first:
-        progress.stage("compiling the stepper for this install (once: it is cached on disk), about a minute")
 
 
 def _offsets(names) -> np.ndarray:

@@ -643,6 +643,7 @@ def plot_sample(irregularity: Irregularity, x, path_png, *, nperseg: int | None 
             ft = np.geomspace(1.0 / irregularity.wavelength_max, 1.0 / irregularity.wavelength_min, 400)
             bottom.loglog(ft, TWO_PI * irregularity.spectrum(TWO_PI * ft), "k--", lw=1.2,
                           label=f"target: {irregularity.spectrum.name}, PSD(f) = 2 pi S(2 pi f)")
+            bottom.set_xlim(f[1], min(f[-1], 2.0 / irregularity.wavelength_min))  # the band, not the empty rest
         elif isinstance(irregularity, HarmonicIrregularity):
             bottom.axvline(1.0 / irregularity.wavelength, color="k", ls="--", lw=1.0, label="1 / wavelength")
         bottom.legend(fontsize=8)

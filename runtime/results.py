@@ -4,6 +4,7 @@ of peaks, and PNG time histories."""
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,23 @@ from modelgen.atomic import atomic_path
 
 def write_netcdf(ds: xr.Dataset, path: str | Path) -> None:
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+        to_netcdf(ds, tmp)
+
+
+def to_netcdf(ds: xr.Dataset, path, **options) -> None:
+    """``ds.to_netcdf(path, engine="h5netcdf", **options)``. At every write xarray asks Dask for its scheduler,
+    and that imports dask.distributed (a second or so, and jinja2) into a process that runs no cluster; where
+    it is not loaded already (a sweep's worker has it), the write sees it as absent, as Dask and xarray allow."""
+    if "distributed" in sys.modules:
+        ds.to_netcdf(path, engine="h5netcdf", **options)
+        return
+    blocked = ("distributed", "dask.distributed")
+    sys.modules.update(dict.fromkeys(blocked))  # None: "import distributed" raises ImportError during the write
+    try:
+        ds.to_netcdf(path, engine="h5netcdf", **options)
+    finally:
+        for name in blocked:
+            del sys.modules[name]
 
 
 def write_json(data, path: str | Path) -> None:

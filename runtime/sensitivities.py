@@ -56,6 +56,8 @@ from threadpoolctl import threadpool_limits
 from modelgen import progress
 from modelgen.errors import Collector, InputError, Problem, SimulationError
 from runtime import scenario as scenario_module
+from runtime import tangent
+from runtime.compiling import first_call
 from runtime.tangent import P_NORM  # the p-norms' exponent, where the sweeps take their sums
 from runtime.tracks.following import carry
 
@@ -99,7 +101,11 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
     sweeps = Sweeps(sc, exact, outputs, progress)
     if mode == "auto":
         mode = "forward" if len(exact) <= len(sweeps.entries) + EXTRA_PRIMAL else "reverse"
-    value, grad = sweeps.forward() if mode == "forward" or not exact else sweeps.reverse()
+    mode = "forward" if mode == "forward" or not exact else "reverse"
+    kernels = {"forward": ("at_time", "forward"), "reverse": ("at_time", "primal", "adjoint")}[mode]
+    with first_call(tuple(getattr(tangent, k + ("_hertz" if sweeps.hertz else "")) for k in kernels),
+                    f"the {mode} sensitivity sweep" + (" with Hertz contact" if sweeps.hertz else "")):
+        value, grad = sweeps.forward() if mode == "forward" else sweeps.reverse()
     gradient = dict(zip([p.name for p in exact], grad.T))
     for p in params:
         if p.kind == "fd":
@@ -152,8 +158,15 @@ def _norm(sums, slopes, R, p):
     """J = (sums / R)^(1/p) and dJ/dp = J^(1-p) slopes / R, per entry (module docstring); NaN where J = 0 or
     nothing counts (R = 0). ``slopes`` (entries, P)."""
     J = np.divide(sums, R, out=np.full_like(sums, np.nan), where=R > 0) ** (1.0 / p)
-    scale = np.divide(J ** (1.0 - p), R, out=np.full_like(J, np.nan), where=J > 0)
-    return J, slopes * scale[:, None]
+    return J, slopes * _scale(J, R, p, np.nan)[:, None]
+
+
+def _scale(J, R, p, otherwise):
+    """dJ/d(sums) = J^(1-p) / R where J > 0, else ``otherwise``."""
+    positive = J > 0
+    out = np.full_like(J, otherwise)
+    out[positive] = J[positive] ** (1.0 - np.broadcast_to(p, J.shape)[positive]) / R[positive]
+    return out
 
 
 def _phi(y, p):
@@ -234,7 +247,6 @@ class Sweeps:
     def _at_start(self, u, v, a, du, dv, da):
         """(pseudo-loads (P, .), signals y, their derivatives dY (P, ny)) at t = 0; with Hertz contact also
         the contact stiffness D there."""
-        from runtime import tangent
 
         r, dr, ddr, r3, _, _ = self._inputs(np.zeros(1))
         c = self.coupling
@@ -356,7 +368,6 @@ class Sweeps:
 
     def _primal(self, steps, state, rows, signals, states):
         """The primal steps ``steps`` on state (3, size) in place (runtime.tangent.primal): (failed, status)."""
-        from runtime import tangent
 
         c, sc, wk = self.coupling, self.sc, self._work()
         if self.hertz:
@@ -391,7 +402,6 @@ class Sweeps:
 
     def forward(self):
         """(J, dJ/dp (entries, P)) by the tangent sweep: every direction carried along the primal run."""
-        from runtime import tangent
 
         sc, c = self.sc, self.coupling
         (u, v, a), (du, dv, da), y0, dY0 = self.initial()
@@ -427,7 +437,6 @@ class Sweeps:
         """(J, dJ/dp (entries, P)) by the adjoint sweep: a primal pass keeps a checkpoint every CHUNK steps
         and the signals; then backward, each segment is recomputed from its checkpoint and the adjoint of
         every output entry runs back through it."""
-        from runtime import tangent
 
         sc, c = self.sc, self.coupling
         (u, v, a), tangents, y0, dY0 = self.initial()
@@ -452,8 +461,7 @@ class Sweeps:
             w, R = self.window[:, self.entries], self.window.sum(axis=0)[self.entries]
             phi, slope = _phi(ys[:, self.entries], self.power)
             J = _norm((w * phi).sum(axis=0), np.zeros((R.size, 0)), R, self.power)[0]
-            scale = np.divide(J ** (1.0 - self.power), R, out=np.zeros_like(J), where=J > 0)
-            seeds = np.ascontiguousarray(w * slope * scale)  # (records, K): dJ_k/dy_k(t_r)
+            seeds = np.ascontiguousarray(w * slope * _scale(J, R, self.power, 0.0))  # (records, K): dJ_k/dy_k(t_r)
             K = len(self.entries)
             lam, grad = np.zeros((K, 3, c.size)), np.zeros((K, len(self.params)))
             for crossing, i0, n in self._chunks("adjoint", reverse=True):

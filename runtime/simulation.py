@@ -43,7 +43,7 @@ from modelgen.errors import SimulationError
 from runtime import scenario as scenario_module
 from runtime.coupling import Coupling, StructuredStepper
 from runtime.newmark import Newmark
-from runtime.results import Peaks
+from runtime.results import Peaks, to_netcdf
 
 
 def build(sc: scenario_module.Scenario, track=None, origin: float = 0.0) -> tuple[Coupling, Newmark]:
@@ -247,7 +247,7 @@ class _Sink:
         old = self.count
         block = self._block()
         if old == 0:
-            block.to_netcdf(self.file, engine="h5netcdf", unlimited_dims=["time"])
+            to_netcdf(block, self.file, unlimited_dims=["time"])
             return
         with h5netcdf.File(self.file, "a") as f:
             f.resize_dimension("time", old + block.sizes["time"])
@@ -269,7 +269,7 @@ class _Sink:
         if self.rows:
             self._flush()
         if extra:
-            xr.Dataset(extra).to_netcdf(self.file, mode="a", engine="h5netcdf")
+            to_netcdf(xr.Dataset(extra), self.file, mode="a")
         with h5netcdf.File(self.file, "a") as f:
             f.attrs.update(attrs)
         return None

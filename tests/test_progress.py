@@ -85,28 +85,5 @@ density = 1800.0
         assert f"vtsgen: FE section: {stage}" in shown, stage
     again = on_a_terminal("modes", path)  # from the cache: no eigen-solve
     assert "read from the cache" in again and "shift-invert Lanczos" not in again
-
-
-def test_a_notice_comes_before_the_first_compilation(monkeypatch, capsys):
-    from modelgen import progress
-    from runtime import compiled
-
-    class Index:
-        _index_path = "/nonexistent/compiled._advance.nbi"
-
-    class Cache:
-        _cache_file = Index()
-
-    class Kernel:
-        signatures = []
-        _cache = Cache()
-
-    monkeypatch.setattr(compiled, "_advance", Kernel())
-    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
-    with progress.enabled():
-        compiled._announce_compilation()
-    assert "compiling the stepper for this install" in capsys.readouterr().err
-    Kernel.signatures = ["compiled"]
-    with progress.enabled():
-        compiled._announce_compilation()
-    assert capsys.readouterr().err == ""
+    for text in (shown, again):  # each matrix assembled before it is factored, cached or not
+        assert "factoring K" not in text or text.index("assembling K and M") < text.index("factoring K")

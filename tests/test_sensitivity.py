@@ -86,31 +86,37 @@ def central_difference(sc, name, value, h):
 
 
 def flat(result, part, name=None):
-    """One array over the outputs, of result[part][output] (the values) or of result[part][output][name]."""
-    return np.concatenate([result[part][o] if name is None else result[part][o][name] for o in OUTPUTS])
+    """One array over the outputs, of result[part][output] (the values) or of result[part][output][name]; NaN for
+    None (an output that is zero throughout: a p-norm of a wheel that is never unloaded)."""
+    values = [result[part][o] if name is None else result[part][o][name] for o in OUTPUTS]
+    return np.array([np.nan if v is None else v for v in np.concatenate(values)], dtype=float)
 
 
 STEPS = {"track.bending_stiffness": 5e-3, "track.foundation_stiffness": 1e-3, "track.mass_per_length": 1e-3,
-         "contact.hertz_constant": 1e-3, "contact.wheel_radius": 1e-3}  # relative; others 1e-4
+         "contact.hertz_constant": 1e-3, "contact.wheel_radius": 1e-2}  # relative; others 1e-4
 
 
 def check_against_differences(sc, result, names, matters=0.01):
     """Where an elasticity matters (|e| > ``matters``) the relative error is under 1e-5; everywhere the error of
     the elasticity is under 1e-6. The relative steps keep the differences' own error (h^4 truncation,
-    rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track's stiffnesses and mass and the Hertz
-    constant, on which some outputs depend so weakly that rounding would dominate a smaller step; a larger
+    rounding over h) near 1e-8: 1e-4, and 1e-3 to 1e-2 for the track's stiffnesses and mass, the Hertz
+    constant and the wheel radius, on which some outputs depend so weakly that rounding (with Hertz contact
+    also the contact's Newton tolerance, 1e-10) would dominate a smaller step; a larger
     step in an offset or the speed would move a wheel's entry into the window across a sample."""
     J = flat(result, "value")
+    zero = ~(J > 0)  # J = 0, no derivative: a p-norm of a signal never positive (a probe the rail lifts at)
+    of = [o for o in OUTPUTS for _ in result["value"][o]]  # the output of each entry
+    assert all(of[k].endswith("_pnorm") for k in np.flatnonzero(zero))  # an rms of a moving signal is never 0
     for name in names:
         p = S.resolve(sc, [name], OUTPUTS)[0][0]
-        fd = central_difference(sc, name, p.value, STEPS.get(name, 1e-4) * abs(p.value))
-        exact, elasticity = flat(result, "gradient", name), flat(result, "elasticity", name)
-        assert np.allclose(elasticity, exact * p.value / J, rtol=1e-12, atol=0)
+        fd = central_difference(sc, name, p.value, STEPS.get(name, 1e-4) * abs(p.value))[~zero]
+        exact, elasticity = flat(result, "gradient", name)[~zero], flat(result, "elasticity", name)[~zero]
+        assert np.allclose(elasticity, exact * p.value / J[~zero], rtol=1e-12, atol=0)
         significant = np.abs(elasticity) > matters
         assert significant.any(), f"no output depends on {name}"
         relative = np.abs(exact - fd)[significant] / np.abs(fd)[significant]
         assert relative.max() < 1e-5, (name, relative)
-        assert np.max(np.abs(exact - fd) * abs(p.value) / J) < 1e-6, name
+        assert np.max(np.abs(exact - fd) * abs(p.value) / J[~zero]) < 1e-6, name
 
 
 @pytest.mark.parametrize("formulation, initial, correction", CONFIGURATIONS)

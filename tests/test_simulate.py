@@ -458,3 +458,14 @@ def test_the_step_flushes_subnormal_numbers_to_zero():
     assert u[0] == 0.0 and v[0] == 0.0 and a[0] == 0.0  # flushed
     assert u[1] == 1.5e-3 and v[1] != 0.0 and a[1] != 0.0  # kept
     assert (u[2], v[2], a[2]) == (7.0, 0.0, 0.0)  # algebraic: set, rates zero
+
+
+def test_a_plain_simulate_imports_neither_dask_distributed_nor_matplotlib(tmp_path):
+    """What a command loads is what it needs: no cluster client for a run, no plotting without --plot."""
+    code = ("import sys; from runtime.cli import main; "
+            f"main(['simulate', {str(ROOT / 'examples/harmonic_beam.toml')!r}, '--out', {str(tmp_path / 'r.nc')!r}, "
+            f"'--summary', {str(tmp_path / 's.json')!r}, '--quiet']); "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'distributed', 'matplotlib'}))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines()[-1] == "[]"

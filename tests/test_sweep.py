@@ -330,3 +330,14 @@ def test_a_sweep_on_a_following_track_says_what_it_could_not_count(tmp_path, clu
     for r in found:
         assert r["sperling_w[0:double_deck_coach]"] == "" and "shorter than one Sperling record" in r["notes"]
         assert float(r["wk_rms[0:double_deck_coach]"]) > 0
+
+
+def test_a_sweep_closes_its_cluster_without_warnings(scenario_file, tmp_path):
+    """The command's whole output on a local cluster: the dashboard and the summary, nothing of Dask's closing
+    ("Worker process still alive after 4.0 seconds, killing", stream or shutdown errors)."""
+    run = vtsgen("sweep", str(scenario_file), "--vary", "train.speed_kmh=150,200", "--out", str(tmp_path / "out"),
+                 "--workers", "2", "--quiet")
+    out, err = run.communicate(timeout=300)
+    assert run.returncode == 0, err
+    assert [line.split(": ")[0] for line in out.splitlines()] == ["summary"]
+    assert [line.split(": ")[0] for line in err.splitlines()] == ["dask dashboard"], err

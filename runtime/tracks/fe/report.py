@@ -56,6 +56,8 @@ def plot_modes(track, path, count: int = 6) -> None:
     for n in range(count):
         axes[0].plot(xs, phi[n], label=f"mode {n + 1}: {track.omega[n] / (2 * np.pi):.2f} Hz")
     axes[0].set(xlabel="x (m)", ylabel="rail deflection (1/sqrt(kg))", title="mode shapes at the rail (downward +)")
+    low, high = axes[0].get_ylim()
+    axes[0].set(xlim=(0, track.length), ylim=(low, high + 0.6 * (high - low)))  # the sections' x; room for the legend
     axes[0].legend(fontsize="small", ncol=3, loc="upper right", framealpha=0.7)
     tops = np.concatenate([[0.0], np.cumsum([layer.thickness for layer in track.layers])])
     for z in track.zones:

@@ -1,0 +1,61 @@
+"""What Numba compiles, said while it compiles: the stepper (runtime/compiled.py) and the sensitivities' sweeps
+(runtime/tangent.py) are compiled on their first call on an install, and cached on disk beside their modules.
+
+:func:`first_call` wraps such a call. When Numba has no cached build of the function, a one-line notice names
+what compiles and how long it took the last time on this machine; the time it takes is kept in
+``$VTSGEN_CACHE/compile_times.json`` for the next notice (a fresh install, a new Python or a change of the
+source compile again).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from pathlib import Path
+
+from numba.core import event
+
+from modelgen import progress
+from modelgen.atomic import atomic_path
+
+
+def times_path() -> Path:
+    from runtime.vehicles import cache_dir
+
+    return cache_dir() / "compile_times.json"
+
+
+def _cached(dispatcher) -> bool:
+    """Whether this process has it compiled, or Numba's cache on disk has an index for it (unknown: True)."""
+    try:
+        return bool(dispatcher.signatures) or Path(dispatcher._cache._cache_file._index_path).exists()
+    except AttributeError:  # another Numba: no notice
+        return True
+
+
+@contextlib.contextmanager
+def first_call(dispatchers, what: str):
+    """Around a call of the compiled functions ``dispatchers`` (a tuple): the notice when one of them compiles,
+    and the compile time recorded."""
+    if all(_cached(d) for d in dispatchers):
+        yield
+        return
+    path = times_path()
+    try:
+        times = json.loads(path.read_text())
+    except (OSError, ValueError):
+        times = {}
+    last = times.get(what)
+    when = f"it took {last:.0f} s on this machine last time" if isinstance(last, (int, float)) else \
+        "no earlier compilation recorded on this machine (about a minute on a quiet 2-core one)"
+    progress.stage(f"compiling {what} for this install, once (Numba caches it on disk): {when}")
+
+    def record(seconds: float) -> None:
+        progress.stage(f"compiled {what} in {seconds:.0f} s")
+        with contextlib.suppress(OSError):  # a notice's record: a cache that cannot be written goes without it
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(path) as tmp:
+                tmp.write_text(json.dumps({**times, what: round(seconds, 1)}, indent=1, sort_keys=True) + "\n")
+
+    with event.install_timer("numba:compile", record):
+        yield

@@ -1,0 +1,49 @@
+"""The notice while Numba compiles (runtime/compiling.py): what compiles, how long it took the last time on
+this machine, nothing once it is cached; a progress bar without a rate or a time left until it has moved twice."""
+
+import subprocess
+import sys
+import textwrap
+
+from modelgen import progress
+
+SCRIPT = textwrap.dedent("""
+    import sys
+    sys.path.insert(0, {folder!r})
+    from modelgen import progress
+    progress.shown = lambda: True  # as on a terminal
+    import tiny
+    from runtime.compiling import first_call
+    with first_call((tiny.twice,), "the tiny kernel"):
+        assert tiny.twice(2.0) == 4.0
+""")
+
+
+def run(tmp_path, numba_cache):
+    (tmp_path / "tiny.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / numba_cache), "VTSGEN_CACHE": str(tmp_path / "vtsgen"),
+           "PATH": "/usr/bin:/bin"}
+    done = subprocess.run([sys.executable, "-c", SCRIPT.format(folder=str(tmp_path))], capture_output=True,
+                          text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    return done.stderr.splitlines()
+
+
+def test_the_notice_names_what_compiles_and_the_last_time_it_took(tmp_path):
+    first = run(tmp_path, "numba-1")
+    assert first[0].startswith("vtsgen: compiling the tiny kernel for this install, once (Numba caches it on disk): "
+                               "no earlier compilation recorded on this machine")
+    assert first[1].startswith("vtsgen: compiled the tiny kernel in ") and len(first) == 2
+    assert "the tiny kernel" in (tmp_path / "vtsgen" / "compile_times.json").read_text()
+    assert run(tmp_path, "numba-1") == []  # cached: nothing to say
+    again = run(tmp_path, "numba-2")  # a fresh Numba cache (a new install) on the same machine
+    assert "it took 0 s on this machine last time" in again[0]
+
+
+def test_a_bar_shows_no_rate_until_it_has_moved_twice(monkeypatch, capsys):
+    monkeypatch.setattr(progress, "shown", lambda: True)
+    with progress.bar(100, "step", "run") as bar:
+        bar.update(10)  # the first move holds whatever ran before (a compilation)
+        assert "step/s" not in str(bar) and "<" not in str(bar)
+        bar.update(10)
+        assert "step/s" in str(bar)
