@@ -92,3 +92,24 @@ def test_the_tests_cache_is_temporary(temporary_cache):
         Path(temporary_cache).parent.parent)
     for folder in (vehicles.cache_dir(), cache.cache_dir()):
         assert not folder.resolve().is_relative_to(home.resolve()) and "pytest" in str(folder)
+
+
+def test_the_examples_write_their_figures_outside_docs_unless_asked(tmp_path, monkeypatch):
+    """Every example with a figure takes its path from examples/figures.py: ./example_output by default, docs/ only
+    with --docs, so that running an example never rewrites the tracked figures."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "examples"))
+    import figures
+
+    scripts = [p for p in (ROOT / "examples").glob("*.py") if "savefig" in p.read_text() or ".png" in p.read_text()]
+    for path in scripts:
+        if path.name != "figures.py":
+            text = path.read_text()
+            assert "from figures import target" in text and "target(" in text, path.name
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["example"])
+    assert figures.target("x.png", "an example") == Path("example_output") / "x.png"
+    assert (tmp_path / "example_output").is_dir() and not (figures.DOCS / "x.png").exists()
+    monkeypatch.setattr(sys, "argv", ["example", "--docs"])
+    assert figures.target("x.png", "an example") == figures.DOCS / "x.png"
