@@ -361,30 +361,67 @@ def _gram(S, G):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _rows_times(X, A):
-    """X A for X (B, n): a matrix-vector product per row for B < 4, one matrix product for more. (OpenBLAS's
-    matrix product copies its operands into blocks first: for two or three rows that costs two to four times
-    the products by rows.)"""
-    B, Xc = X.shape[0], np.ascontiguousarray(X)
+def _times(X, A, out, scale, add):
+    """out = scale X A, or out += that with ``add``, for X (B, n) and A (n, m): by rows for B < 4, the sums
+    innermost over A's rows, one matrix product for more. (OpenBLAS's matrix product copies its operands into
+    blocks first: for two or three rows that costs two to four times the products by rows.) Loops rather than
+    array expressions, which cost seconds to compile."""
+    B, n, m = X.shape[0], A.shape[0], A.shape[1]
     if B >= 4:
-        return np.dot(Xc, A)
-    out = np.empty((B, A.shape[1]))
+        product = np.dot(np.ascontiguousarray(X), A)
+        for b in range(B):
+            for j in range(m):
+                out[b, j] = out[b, j] + scale * product[b, j] if add else scale * product[b, j]
+        return
     for b in range(B):
-        out[b] = np.dot(Xc[b], A)
+        if not add:
+            for j in range(m):
+                out[b, j] = 0.0
+        for i in range(n):
+            f = scale * X[b, i]
+            for j in range(m):
+                out[b, j] += f * A[i, j]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _times_T(X, A, out, scale, add):
+    """out = scale X A^T, or out += that with ``add``, for X (B, m) and A (n, m): as _times, the sums over A's
+    contiguous rows."""
+    B, n, m = X.shape[0], A.shape[0], A.shape[1]
+    if B >= 4:
+        product = np.dot(np.ascontiguousarray(X), A.T)
+        for b in range(B):
+            for i in range(n):
+                out[b, i] = out[b, i] + scale * product[b, i] if add else scale * product[b, i]
+        return
+    for b in range(B):
+        for i in range(n):
+            t = 0.0
+            for j in range(m):
+                t += A[i, j] * X[b, j]
+            out[b, i] = out[b, i] + scale * t if add else scale * t
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _rows_times(X, A):
+    """X A for X (B, n), a new array (_times)."""
+    out = np.empty((X.shape[0], A.shape[1]))
+    _times(X, A, out, 1.0, False)
     return out
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _rows_dot(A, X, rows, cols, transpose):
-    """Each row x of X times A (A x, or A^T x), A block diagonal as in _block_dot: by blocks for one or two
-    rows, as one dense product for more (faster at these sizes)."""
+def _rows_dot(A, X, rows, cols, transpose, out, scale, add):
+    """out = scale A x (or scale A^T x) for each row x of X, or out += that with ``add``, A block diagonal as in
+    _block_dot: by blocks for one or two rows, as one dense product for more (faster at these sizes)."""
     B = X.shape[0]
     if B <= 2:
-        out = np.empty((B, A.shape[1] if transpose else A.shape[0]))
         for b in range(B):
-            _block_dot(A, X[b], out[b], rows, cols, transpose)
-        return out
-    return _rows_times(X, A) if transpose else _rows_times(X, A.T)
+            _block_dot(A, X[b], out[b], rows, cols, transpose, scale, add)
+    elif transpose:
+        _times(X, A, out, scale, add)
+    else:
+        _times_T(X, A, out, scale, add)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -438,7 +475,10 @@ def _lu_solve_rows(A, pivots, X):
     if B == 1:
         _lu_solve(A, pivots, X[0])
         return
-    Y = np.ascontiguousarray(X.T)
+    Y = np.empty((n, B))
+    for b in range(B):
+        for k in range(n):
+            Y[k, b] = X[b, k]
     for k in range(n):
         p = pivots[k]
         if p != k:
@@ -457,7 +497,9 @@ def _lu_solve_rows(A, pivots, X):
         inv = 1.0 / A[i, i]
         for b in range(B):
             Y[i, b] *= inv
-    X[:] = Y.T
+    for b in range(B):
+        for k in range(n):
+            X[b, k] = Y[k, b]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -649,18 +691,20 @@ def _operator(x, veh, trk, s, wk, third):
     full = s.e != 0.0
     _at_positions(x, trk, s, wk, full, third)
     W = x.size
+    system, wheels, G0, G1 = wk.system, veh.wheels, wk.gram[0], wk.gram[1]
     if s.symmetric:
-        wk.system[:] = veh.Xinv + wk.gram[0]
-        cholesky(wk.system)
+        for i in range(W):
+            for j in range(W):
+                system[i, j] = veh.Xinv[i, j] + G0[i, j]
+        cholesky(system)
         return
-    system, wheels = wk.system, veh.wheels
-    system[:] = 0.0
-    for w in range(W):
-        system[w, w] = 1.0
-    _block_matmul_add(veh.X, wk.gram[0], system, wheels)
+    for i in range(W):
+        for j in range(W):
+            system[i, j] = 1.0 if i == j else 0.0
+    _block_matmul_add(veh.X, G0, system, wheels)
     if full:
-        wk.gram[1] = np.dot(wk.dPhi.T, wk.LPhi)
-        _block_matmul_add(veh.X2, wk.gram[1], system, wheels)
+        np.dot(wk.dPhi.T, wk.LPhi, G1)
+        _block_matmul_add(veh.X2, G1, system, wheels)
         G2, m = np.dot(wk.ddPhi.T, wk.LPhi), veh.m
         for i in range(W):
             f = s.V * s.V * m[i]
@@ -689,15 +733,27 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
             modal[b, n] = s.a0 * un + s.a2 * vn + s.a3 * an
             modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
             b_A[b, n] = modal[b, n] + D[n] * modal[B + b, n]
-    at_wheels = _rows_times(modal, wk.Phi)  # (Phi^T mu_A, Phi^T cu_A)
+    W, m, c1 = w.shape[1], veh.m, veh.c1
+    at_wheels = np.empty((2 * B, W))  # (Phi^T mu_A, Phi^T cu_A)
+    _times(modal, wk.Phi, at_wheels, 1.0, False)
+    mu_q, cu_q = np.empty((B, nq)), np.empty((B, nq))
+    for b in range(B):
+        for k in range(nq):
+            mu_q[b, k] = s.a0 * u[b, k] + s.a2 * v[b, k] + s.a3 * a[b, k]
+            cu_q[b, k] = s.a1 * u[b, k] + s.a4 * v[b, k] + s.a5 * a[b, k]
     dofs, wheels = veh.dofs, veh.wheels
-    uq, vq, aq = u[:, :nq], v[:, :nq], a[:, :nq]
-    f_q[:] = (_rows_dot(veh.Mu, uq, dofs, dofs, False) + _rows_dot(veh.Mv, vq, dofs, dofs, False)
-              + _rows_dot(veh.Ma, aq, dofs, dofs, False) - _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, False))
-    w[:] = veh.m * at_wheels[:B] + veh.c1 * at_wheels[B:] - _rows_dot(veh.Cc, s.a1 * uq + s.a4 * vq + s.a5 * aq,
-                                                                        dofs, wheels, True)
+    _rows_dot(veh.M, mu_q, dofs, dofs, False, f_q, 1.0, False)
+    _rows_dot(veh.C, cu_q, dofs, dofs, False, f_q, 1.0, True)
+    _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, False, f_q, -1.0, True)
+    _rows_dot(veh.Cc, cu_q, dofs, wheels, True, w, -1.0, False)
+    for b in range(B):
+        for j in range(W):
+            w[b, j] += m[j] * at_wheels[b, j] + c1[j] * at_wheels[B + b, j]
     if s.e != 0.0:
-        w += 2.0 * s.V * veh.m * _rows_times(modal[B:], wk.dPhi)
+        _times(modal[B:], wk.dPhi, at_wheels[:B], 1.0, False)
+        for b in range(B):
+            for j in range(W):
+                w[b, j] += 2.0 * s.V * m[j] * at_wheels[b, j]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -713,33 +769,63 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     (written into ``force``: Lambda A = b_A + Phi P, the force that loads the modes). In the symmetric form
     (``s.symmetric``: M_z = X H, H = X^-1 + G0 by its Cholesky factor) the system is H P = X^-1 P_k - Phi^T c."""
     full = s.e != 0.0
-    dofs, wheels = veh.dofs, veh.wheels
-    y = _rows_dot(veh.Sinv, f_q, dofs, dofs, False)
-    P_k = w + _rows_dot(veh.Gq, y, dofs, wheels, True)
-    c = b_A * trk.inv_lam
-    Pc = _rows_times(c, wk.Phi)
+    B, N, W = f_q.shape[0], b_A.shape[1], w.shape[1]
+    dofs, wheels, inv_lam, m = veh.dofs, veh.wheels, trk.inv_lam, veh.m
+    y, P_k, c = np.empty(f_q.shape), w.copy(), np.empty(b_A.shape)
+    Pc, P1c, at = np.empty((B, W)), np.empty((B, W)), np.empty((B, W))
+    _rows_dot(veh.Sinv, f_q, dofs, dofs, False, y, 1.0, False)
+    _rows_dot(veh.Gq, y, dofs, wheels, True, P_k, 1.0, True)
+    for b in range(B):
+        for n in range(N):
+            c[b, n] = b_A[b, n] * inv_lam[n]
+    _times(c, wk.Phi, Pc, 1.0, False)
+    if full:
+        _times(c, wk.dPhi, P1c, 1.0, False)
     if s.symmetric:
-        force[:] = _rows_dot(veh.Xinv, P_k, wheels, wheels, False) - Pc
-        for b in range(force.shape[0]):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
+        _rows_dot(veh.Xinv, P_k, wheels, wheels, False, force, 1.0, False)
+        for b in range(B):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
+            for j in range(W):
+                force[b, j] -= Pc[b, j]
             forward(wk.system, force[b], force[b])
             backward(wk.system, force[b], force[b])
     else:
-        force[:] = P_k - _rows_times(Pc, veh.X.T)
+        for b in range(B):
+            for j in range(W):
+                force[b, j] = P_k[b, j]
+        _rows_dot(veh.X, Pc, wheels, wheels, False, force, -1.0, True)
         if full:
-            P1c = _rows_times(c, wk.dPhi)
-            force -= _rows_times(P1c, veh.X2.T) + (s.V * s.V * veh.m) * _rows_times(c, wk.ddPhi)
+            _rows_dot(veh.X2, P1c, wheels, wheels, False, force, -1.0, True)
+            _times(c, wk.ddPhi, at, 1.0, False)
+            for b in range(B):
+                for j in range(W):
+                    force[b, j] -= s.V * s.V * m[j] * at[b, j]
         if s.correction:
-            force -= _rows_times(b_d, veh.Xd.T)
+            _rows_dot(veh.Xd, b_d, wheels, wheels, False, force, -1.0, True)
         _lu_solve_rows(wk.system, wk.pivots, force)
-    A[:] = c + _rows_times(force, wk.LPhi.T)
-    q[:] = y + _rows_dot(veh.Z, Pc + _rows_times(force, wk.gram[0].T), dofs, wheels, False)
+    for b in range(B):
+        for n in range(N):
+            A[b, n] = c[b, n]
+        for k in range(y.shape[1]):
+            q[b, k] = y[b, k]
+        for j in range(W):
+            at[b, j] = Pc[b, j]
+    _times_T(force, wk.LPhi, A, 1.0, True)
+    _times_T(force, wk.gram[0], at, 1.0, True)
+    _rows_dot(veh.Z, at, dofs, wheels, False, q, 1.0, True)
     if s.correction:
-        d[:] = _rows_times(force, wk.R) + b_d  # R symmetric
-        q += _rows_dot(veh.Zk, d, dofs, wheels, False)
+        for b in range(B):
+            for j in range(W):
+                d[b, j] = b_d[b, j]
+        _times(force, wk.R, d, 1.0, True)  # R symmetric
+        _rows_dot(veh.Zk, d, dofs, wheels, False, q, 1.0, True)
     else:
         d[:] = 0.0
     if full:
-        q += s.e * s.V * _rows_dot(veh.Zc, P1c + _rows_times(force, wk.gram[1].T), dofs, wheels, False)
+        for b in range(B):
+            for j in range(W):
+                at[b, j] = P1c[b, j]
+        _times_T(force, wk.gram[1], at, 1.0, True)
+        _rows_dot(veh.Zc, at, dofs, wheels, False, q, s.e * s.V, True)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -753,11 +839,21 @@ def _step(x, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
     q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
     _operator(x, veh, trk, s, wk, third)
     _rhs(veh, trk, s, wk, u.reshape((1, n)), v.reshape((1, n)), a.reshape((1, n)), nq, f_q, w, b_A)
-    f_q[0] += load_q
-    w[0] += load_w
+    for k in range(nq):
+        f_q[0, k] += load_q[k]
+    for j in range(W):
+        w[0, j] += load_w[j]
     _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, P.reshape((1, W)))
-    new[:nq], new[nq:nq + N], new[nq + N:] = q[0], A[0], d[0]
-    return np.isfinite(np.sum(q) + np.sum(A))  # a sum of finite numbers is finite unless it overflows
+    total = 0.0  # a sum of finite numbers is finite unless it overflows
+    for k in range(nq):
+        new[k] = q[0, k]
+        total += q[0, k]
+    for k in range(N):
+        new[nq + k] = A[0, k]
+        total += A[0, k]
+    for k in range(W):
+        new[nq + N + k] = d[0, k]
+    return np.isfinite(total)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -852,21 +948,29 @@ def _at_wheels(wk, u, v, a, nq, full, every, out):
     """The modal states at the wheels: out[k] for k = 0..8 = Phi^(i)T A (i = 0..3), Phi^(i)T A' (i = 0..2),
     Phi^(i)T A'' (i = 0..1), Phi^(i) the i-th x-derivative of the shapes (``every``); else those with Phi
     (0, 4, 7) and, with ``full`` (the full formulation), Phi'^T A, Phi'^T A', Phi''^T A (1, 5, 2)."""
-    N = wk.Phi.shape[0]
-    modal = np.empty((3, N))
-    modal[0], modal[1], modal[2] = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
-    g = _rows_times(modal, wk.Phi)
-    out[0], out[4], out[7] = g[0], g[1], g[2]
+    _mode_sum(wk.Phi, u, nq, out[0])
+    _mode_sum(wk.Phi, v, nq, out[4])
+    _mode_sum(wk.Phi, a, nq, out[7])
+    if every or full:
+        _mode_sum(wk.dPhi, u, nq, out[1])
+        _mode_sum(wk.dPhi, v, nq, out[5])
+        _mode_sum(wk.ddPhi, u, nq, out[2])
     if every:
-        g = _rows_times(modal, wk.dPhi)
-        out[1], out[5], out[8] = g[0], g[1], g[2]
-        g = _rows_times(modal[:2], wk.ddPhi)
-        out[2], out[6] = g[0], g[1]
-        out[3] = np.dot(modal[0], wk.d3Phi)
-    elif full:
-        g = _rows_times(modal[:2], wk.dPhi)
-        out[1], out[5] = g[0], g[1]
-        out[2] = np.dot(modal[0], wk.ddPhi)
+        _mode_sum(wk.dPhi, a, nq, out[8])
+        _mode_sum(wk.ddPhi, v, nq, out[6])
+        _mode_sum(wk.d3Phi, u, nq, out[3])
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _mode_sum(Phi, x, offset, out):
+    """out = Phi^T x[offset:offset + N] for Phi (N, W)."""
+    N, W = Phi.shape
+    for j in range(W):
+        out[j] = 0.0
+    for n in range(N):
+        f = x[offset + n]
+        for j in range(W):
+            out[j] += f * Phi[n, j]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -874,17 +978,18 @@ def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
     """The wheels by compatibility at a state: z = Phi^T A + d + r, z' and z'' (runtime.coupling.Coupling.wheels),
     and their force P = P_s + Kc^T q + Cc^T q' - k1 z - c1 z' - m z'' (P_s = ``static``: zero for a tangent), from
     the modal states at the wheels ``at`` (_at_wheels)."""
-    W = z.size
-    z[:] = at[0] + u[u.size - W:] + r
-    zd[:] = at[4] + s.V * dr
-    zdd[:] = at[7] + s.V * s.V * ddr
-    if s.e != 0.0:
-        zd += s.V * at[1]
-        zdd += 2.0 * s.V * at[5] + s.V * s.V * at[2]
-    t_w = np.empty(W)
-    _block_dot(veh.Kc, u[:nq], P, veh.dofs, veh.wheels, True)
-    _block_dot(veh.Cc, v[:nq], t_w, veh.dofs, veh.wheels, True)
-    P += static + t_w - veh.k1 * z - veh.c1 * zd - veh.m * zdd
+    W, V, full, d = z.size, s.V, s.e != 0.0, u.size - z.size
+    for j in range(W):
+        z[j] = at[0, j] + u[d + j] + r[j]
+        zd[j] = at[4, j] + V * dr[j]
+        zdd[j] = at[7, j] + V * V * ddr[j]
+        if full:
+            zd[j] += V * at[1, j]
+            zdd[j] += 2.0 * V * at[5, j] + V * V * at[2, j]
+    _block_dot(veh.Kc, u, P, veh.dofs, veh.wheels, True, 1.0, False)  # the blocks read u[:nq], v[:nq] only
+    _block_dot(veh.Cc, v, P, veh.dofs, veh.wheels, True, 1.0, True)
+    for j in range(W):
+        P[j] += static[j] - veh.k1[j] * z[j] - veh.c1[j] * zd[j] - veh.m[j] * zdd[j]
 
 
 @numba.njit(cache=True)
@@ -894,21 +999,27 @@ def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, ro
     the steps ``rows`` (the accelerations of the first out_acc.shape[1] unknowns, the velocities of the first
     out_vel.shape[1] modes); returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
-    new = np.empty(u.size)
+    new, x = np.empty(u.size), np.empty(W)
     z, zd, zdd, P, at = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W))
     row = 0
     for i in range(times.size):
-        if not _step(veh.x0 + s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
+        for j in range(W):
+            x[j] = veh.x0[j] + s.V * times[i]
+        if not _step(x, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
             _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
             _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
-            out_u[row] = u
-            out_acc[row] = a[:out_acc.shape[1]]
-            out_vel[row] = v[nq:nq + out_vel.shape[1]]
-            out_P[row] = P
-            out_z[row] = z
+            for k in range(u.size):
+                out_u[row, k] = u[k]
+            for k in range(out_acc.shape[1]):
+                out_acc[row, k] = a[k]
+            for k in range(out_vel.shape[1]):
+                out_vel[row, k] = v[nq + k]
+            for j in range(W):
+                out_P[row, j] = P[j]
+                out_z[row, j] = z[j]
             row += 1
     return -1
 
