@@ -828,12 +828,13 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         _rows_dot(veh.Zc, at, dofs, wheels, False, q, s.e * s.V, True)
 
 
-@numba.njit(cache=True, fastmath=_FAST)
+@numba.njit(cache=True, fastmath=_FAST, inline="always")
 def _step(x, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
     """One compatibility step from the state (u, v, a) (1-d) to the wheel positions x: _operator (the shapes'
     third derivative with ``third``), _rhs with the state-free loads (f_q += Kc r + V Cc r',
     w += P_s - k1 r - V c1 r' - V^2 m r'') and _solve; the new [q; A; d] into ``new``, the wheel forces into P.
-    Returns whether the solution is finite."""
+    Returns whether the solution is finite. Inlined into its callers (Numba IR): compiled on its own, its
+    whole call tree would be optimised once more for it, seconds of the first compilation."""
     N, W, n = trk.Lam.size, x.size, u.size
     f_q, w, b_A, b_d = np.empty((1, nq)), np.empty((1, W)), np.empty((1, N)), np.zeros((1, W))
     q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
