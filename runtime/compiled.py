@@ -361,67 +361,68 @@ def _gram(S, G):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _times(X, A, out, scale, add):
-    """out = scale X A, or out += that with ``add``, for X (B, n) and A (n, m): by rows for B < 4, the sums
-    innermost over A's rows, one matrix product for more. (OpenBLAS's matrix product copies its operands into
-    blocks first: for two or three rows that costs two to four times the products by rows.) Loops rather than
-    array expressions, which cost seconds to compile."""
-    B, n, m = X.shape[0], A.shape[0], A.shape[1]
+def _times(X, A, out, alpha, beta):
+    """out = alpha X A + beta out for X (B, n) and A (n, m), beta 0 (out not read) or 1: by rows for B < 4, the
+    sums innermost over A's rows, one matrix product for more. (OpenBLAS's matrix product copies its operands
+    into blocks first: for two or three rows that costs two to four times the products by rows.) Loops rather
+    than array expressions, which cost seconds to compile; beta a number, not a flag, so that Numba compiles
+    one version, not one per literal value."""
+    B, n, m, add = X.shape[0], A.shape[0], A.shape[1], beta != 0.0
     if B >= 4:
         product = np.dot(np.ascontiguousarray(X), A)
         for b in range(B):
             for j in range(m):
-                out[b, j] = out[b, j] + scale * product[b, j] if add else scale * product[b, j]
+                out[b, j] = out[b, j] + alpha * product[b, j] if add else alpha * product[b, j]
         return
     for b in range(B):
         if not add:
             for j in range(m):
                 out[b, j] = 0.0
         for i in range(n):
-            f = scale * X[b, i]
+            f = alpha * X[b, i]
             for j in range(m):
                 out[b, j] += f * A[i, j]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _times_T(X, A, out, scale, add):
-    """out = scale X A^T, or out += that with ``add``, for X (B, m) and A (n, m): as _times, the sums over A's
-    contiguous rows."""
-    B, n, m = X.shape[0], A.shape[0], A.shape[1]
+def _times_T(X, A, out, alpha, beta):
+    """out = alpha X A^T + beta out for X (B, m) and A (n, m): as _times, the sums over A's contiguous rows."""
+    B, n, m, add = X.shape[0], A.shape[0], A.shape[1], beta != 0.0
     if B >= 4:
         product = np.dot(np.ascontiguousarray(X), A.T)
         for b in range(B):
             for i in range(n):
-                out[b, i] = out[b, i] + scale * product[b, i] if add else scale * product[b, i]
+                out[b, i] = out[b, i] + alpha * product[b, i] if add else alpha * product[b, i]
         return
     for b in range(B):
         for i in range(n):
             t = 0.0
             for j in range(m):
                 t += A[i, j] * X[b, j]
-            out[b, i] = out[b, i] + scale * t if add else scale * t
+            out[b, i] = out[b, i] + alpha * t if add else alpha * t
 
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _rows_times(X, A):
     """X A for X (B, n), a new array (_times)."""
     out = np.empty((X.shape[0], A.shape[1]))
-    _times(X, A, out, 1.0, False)
+    _times(X, A, out, 1.0, 0.0)
     return out
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _rows_dot(A, X, rows, cols, transpose, out, scale, add):
-    """out = scale A x (or scale A^T x) for each row x of X, or out += that with ``add``, A block diagonal as in
-    _block_dot: by blocks for one or two rows, as one dense product for more (faster at these sizes)."""
+def _rows_dot(A, X, rows, cols, transpose, out, alpha, beta):
+    """out = alpha A x + beta out (or alpha A^T x + beta out) for each row x of X, beta 0 or 1 as in _times, A block
+    diagonal as in _block_dot: by blocks for one or two rows, as one dense product for more (faster at these
+    sizes)."""
     B = X.shape[0]
     if B <= 2:
         for b in range(B):
-            _block_dot(A, X[b], out[b], rows, cols, transpose, scale, add)
+            _block_dot(A, X[b], out[b], rows, cols, transpose, alpha, beta != 0.0)
     elif transpose:
-        _times(X, A, out, scale, add)
+        _times(X, A, out, alpha, beta)
     else:
-        _times_T(X, A, out, scale, add)
+        _times_T(X, A, out, alpha, beta)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -735,22 +736,22 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
             b_A[b, n] = modal[b, n] + D[n] * modal[B + b, n]
     W, m, c1 = w.shape[1], veh.m, veh.c1
     at_wheels = np.empty((2 * B, W))  # (Phi^T mu_A, Phi^T cu_A)
-    _times(modal, wk.Phi, at_wheels, 1.0, False)
+    _times(modal, wk.Phi, at_wheels, 1.0, 0.0)
     mu_q, cu_q = np.empty((B, nq)), np.empty((B, nq))
     for b in range(B):
         for k in range(nq):
             mu_q[b, k] = s.a0 * u[b, k] + s.a2 * v[b, k] + s.a3 * a[b, k]
             cu_q[b, k] = s.a1 * u[b, k] + s.a4 * v[b, k] + s.a5 * a[b, k]
     dofs, wheels = veh.dofs, veh.wheels
-    _rows_dot(veh.M, mu_q, dofs, dofs, False, f_q, 1.0, False)
-    _rows_dot(veh.C, cu_q, dofs, dofs, False, f_q, 1.0, True)
-    _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, False, f_q, -1.0, True)
-    _rows_dot(veh.Cc, cu_q, dofs, wheels, True, w, -1.0, False)
+    _rows_dot(veh.M, mu_q, dofs, dofs, False, f_q, 1.0, 0.0)
+    _rows_dot(veh.C, cu_q, dofs, dofs, False, f_q, 1.0, 1.0)
+    _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, False, f_q, -1.0, 1.0)
+    _rows_dot(veh.Cc, cu_q, dofs, wheels, True, w, -1.0, 0.0)
     for b in range(B):
         for j in range(W):
             w[b, j] += m[j] * at_wheels[b, j] + c1[j] * at_wheels[B + b, j]
     if s.e != 0.0:
-        _times(modal[B:], wk.dPhi, at_wheels[:B], 1.0, False)
+        _times(modal[B:], wk.dPhi, at_wheels[:B], 1.0, 0.0)
         for b in range(B):
             for j in range(W):
                 w[b, j] += 2.0 * s.V * m[j] * at_wheels[b, j]
@@ -773,16 +774,16 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     dofs, wheels, inv_lam, m = veh.dofs, veh.wheels, trk.inv_lam, veh.m
     y, P_k, c = np.empty(f_q.shape), w.copy(), np.empty(b_A.shape)
     Pc, P1c, at = np.empty((B, W)), np.empty((B, W)), np.empty((B, W))
-    _rows_dot(veh.Sinv, f_q, dofs, dofs, False, y, 1.0, False)
-    _rows_dot(veh.Gq, y, dofs, wheels, True, P_k, 1.0, True)
+    _rows_dot(veh.Sinv, f_q, dofs, dofs, False, y, 1.0, 0.0)
+    _rows_dot(veh.Gq, y, dofs, wheels, True, P_k, 1.0, 1.0)
     for b in range(B):
         for n in range(N):
             c[b, n] = b_A[b, n] * inv_lam[n]
-    _times(c, wk.Phi, Pc, 1.0, False)
+    _times(c, wk.Phi, Pc, 1.0, 0.0)
     if full:
-        _times(c, wk.dPhi, P1c, 1.0, False)
+        _times(c, wk.dPhi, P1c, 1.0, 0.0)
     if s.symmetric:
-        _rows_dot(veh.Xinv, P_k, wheels, wheels, False, force, 1.0, False)
+        _rows_dot(veh.Xinv, P_k, wheels, wheels, False, force, 1.0, 0.0)
         for b in range(B):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
             for j in range(W):
                 force[b, j] -= Pc[b, j]
@@ -792,15 +793,15 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         for b in range(B):
             for j in range(W):
                 force[b, j] = P_k[b, j]
-        _rows_dot(veh.X, Pc, wheels, wheels, False, force, -1.0, True)
+        _rows_dot(veh.X, Pc, wheels, wheels, False, force, -1.0, 1.0)
         if full:
-            _rows_dot(veh.X2, P1c, wheels, wheels, False, force, -1.0, True)
-            _times(c, wk.ddPhi, at, 1.0, False)
+            _rows_dot(veh.X2, P1c, wheels, wheels, False, force, -1.0, 1.0)
+            _times(c, wk.ddPhi, at, 1.0, 0.0)
             for b in range(B):
                 for j in range(W):
                     force[b, j] -= s.V * s.V * m[j] * at[b, j]
         if s.correction:
-            _rows_dot(veh.Xd, b_d, wheels, wheels, False, force, -1.0, True)
+            _rows_dot(veh.Xd, b_d, wheels, wheels, False, force, -1.0, 1.0)
         _lu_solve_rows(wk.system, wk.pivots, force)
     for b in range(B):
         for n in range(N):
@@ -809,23 +810,23 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
             q[b, k] = y[b, k]
         for j in range(W):
             at[b, j] = Pc[b, j]
-    _times_T(force, wk.LPhi, A, 1.0, True)
-    _times_T(force, wk.gram[0], at, 1.0, True)
-    _rows_dot(veh.Z, at, dofs, wheels, False, q, 1.0, True)
+    _times_T(force, wk.LPhi, A, 1.0, 1.0)
+    _times_T(force, wk.gram[0], at, 1.0, 1.0)
+    _rows_dot(veh.Z, at, dofs, wheels, False, q, 1.0, 1.0)
     if s.correction:
         for b in range(B):
             for j in range(W):
                 d[b, j] = b_d[b, j]
-        _times(force, wk.R, d, 1.0, True)  # R symmetric
-        _rows_dot(veh.Zk, d, dofs, wheels, False, q, 1.0, True)
+        _times(force, wk.R, d, 1.0, 1.0)  # R symmetric
+        _rows_dot(veh.Zk, d, dofs, wheels, False, q, 1.0, 1.0)
     else:
         d[:] = 0.0
     if full:
         for b in range(B):
             for j in range(W):
                 at[b, j] = P1c[b, j]
-        _times_T(force, wk.gram[1], at, 1.0, True)
-        _rows_dot(veh.Zc, at, dofs, wheels, False, q, s.e * s.V, True)
+        _times_T(force, wk.gram[1], at, 1.0, 1.0)
+        _rows_dot(veh.Zc, at, dofs, wheels, False, q, s.e * s.V, 1.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST, inline="always")
@@ -987,8 +988,9 @@ def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
         if full:
             zd[j] += V * at[1, j]
             zdd[j] += 2.0 * V * at[5, j] + V * V * at[2, j]
-    _block_dot(veh.Kc, u, P, veh.dofs, veh.wheels, True, 1.0, False)  # the blocks read u[:nq], v[:nq] only
-    _block_dot(veh.Cc, v, P, veh.dofs, veh.wheels, True, 1.0, True)
+    n, P_row = u.size, P.reshape((1, W))  # the blocks read u[:nq], v[:nq] only
+    _rows_dot(veh.Kc, u.reshape((1, n)), veh.dofs, veh.wheels, True, P_row, 1.0, 0.0)
+    _rows_dot(veh.Cc, v.reshape((1, n)), veh.dofs, veh.wheels, True, P_row, 1.0, 1.0)
     for j in range(W):
         P[j] += static[j] - veh.k1[j] * z[j] - veh.c1[j] * zd[j] - veh.m[j] * zdd[j]
 
