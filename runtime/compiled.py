@@ -23,8 +23,14 @@ Mode shapes and the residual flexibility are evaluated at the wheels only, insid
   (``rail_nodes``, ``rail_values``, ``rail_slopes``; the FE track), exactly as it interpolates them,
   and its residual as the Hermite form of ``rail_residual`` on the rail DOFs (w, theta per node).
 
-Small dense products go to BLAS through ``np.dot``; keep BLAS single-threaded around a run
-(threadpoolctl), which is faster at these sizes on this kind of machine.
+The Gram matrices G1, G2 and products of four or more rows go to BLAS through ``np.dot``; keep BLAS
+single-threaded around a run (threadpoolctl), which is faster at these sizes on this kind of machine.
+
+Numba compiles all this on the first run of an install (then caches it on disk), and its cost grows with
+the code that each compiled function links in, which LLVM optimises once more for every caller: so the
+kernels write their results by loops into arrays they are given (no array expressions, no assignments
+of arrays to slices, each of which brings a broadcasting loop nest or a formatted error), pass numbers
+rather than literal flags where a flag would compile a version per value, and inline ``_step``.
 """
 
 from __future__ import annotations
