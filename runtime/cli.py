@@ -266,11 +266,11 @@ def _simulate(args) -> int:
         peaks = results.summary(ds)
         if args.summary:
             results.write_json(peaks, args.summary)
+        if not args.quiet:  # the indices first: the figures take seconds more
+            print(results.format_summary(peaks), flush=True)
         if args.plot:
             results.plot(ds, args.plot)
         ds.close()
-    if not args.quiet:
-        print(results.format_summary(peaks))
     return 0
 
 
