@@ -14,9 +14,9 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import resource
 import tempfile
 import time
+from peak import peak_bytes  # noqa: E402
 
 LAYERS = [  # textbook ranges of parameters.md, "Typical soil layers for an embankment"
     {"name": "ballast", "thickness": 0.35, "youngs_modulus": 1.5e8, "poisson_ratio": 0.27, "density": 1800.0},
@@ -35,7 +35,7 @@ def track_table(modes: int, element_size: float) -> dict:
 
 
 def peak_rss_gib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # Linux: KiB
+    return peak_bytes() / 2**30
 
 
 def main() -> None:

@@ -14,12 +14,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from peak import peak_bytes  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
 BEAM = {"model": "beam", "extent": "following", "bending_stiffness": 1.33e7, "mass_per_length": 1500.0,
@@ -64,7 +64,7 @@ def child(track: str, km: float, every: int, folder: str) -> dict:
     wall = time.perf_counter() - start
     return {"wall": wall, "simulated": sc.duration, "km": km, "segments": len(plan),
             "models": len({id(s.track) for s in plan}), "modes": len(sc.track.omega), "length": sc.following.length,
-            "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+            "peak": peak_bytes(),
             "file": (Path(folder) / "run.nc").stat().st_size}
 
 

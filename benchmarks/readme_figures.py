@@ -101,8 +101,9 @@ def first_run() -> list[str]:
 
     r = first.measure()
     compiled = ", ".join(f"{what} {s:.0f} s" for what, s in r["compile"].items()) or "nothing"
-    return [f"First run of the README's main job after a fresh install, empty caches: {r['first']:.1f} s (compiling: "
-            f"{compiled}); the same command again: {r['again']:.1f} s."]
+    return [f"First run of the README's main job after a fresh install, empty caches: its table after "
+            f"{r['first_table']:.1f} s, the whole command {r['first']:.1f} s (compiling: {compiled}); the same command "
+            f"again: {r['again_table']:.1f} s and {r['again']:.1f} s."]
 
 
 def tests() -> list[str]:

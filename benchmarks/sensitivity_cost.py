@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -30,6 +29,7 @@ from threadpoolctl import threadpool_limits
 
 import runtime
 from runtime import scenario
+from peak import peak_bytes  # noqa: E402
 
 REFERENCE = Path(__file__).parent.parent / "examples" / "reference_train.toml"
 OUTPUTS = ["carbody_acceleration_rms", "wheel_unloading_rate_rms", "rail_deflection_rms"]
@@ -89,12 +89,12 @@ def child(steps: int) -> None:
     data = scenario.load(REFERENCE).data | {"solver": {"dt": 1e-4, "duration": steps * 1e-4}}
     data["track"] = data["track"] | {"length": 1250.0}
     sc = scenario.from_dict(data, str(REFERENCE), REFERENCE.parent)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    before = peak_bytes()
     with threadpool_limits(limits=1):
         seconds = timed(lambda: runtime.sensitivity(sc, wrt=PARAMETERS, of=OUTPUTS[:1], mode="reverse"))
     n = 3 * (sum(len(m.DOFS) for m in sc.modules) + sc.track.modes)
     print(json.dumps({"steps": sc.steps, "seconds": seconds, "before": before, "state_bytes": (sc.steps + 1) * n * 8,
-                      "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+                      "peak": peak_bytes()}))
 
 
 def main():

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from peak import peak_bytes  # noqa: E402
 
 REFERENCE = Path(__file__).parent.parent / "examples" / "reference_train.toml"
 
@@ -62,7 +62,7 @@ def run(kind: str, steps: int, every: int, folder: str) -> dict:
                  "--plot", str(Path(folder) / "plots"), "--quiet"])
     wall = time.perf_counter() - start
     return {"steps": steps, "simulated": steps * base.dt, "wall": wall, "file": out.stat().st_size,
-            "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
+            "peak": peak_bytes()}
 
 
 if __name__ == "__main__":
