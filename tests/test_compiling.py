@@ -1,6 +1,7 @@
 """The notice while Numba compiles (runtime/compiling.py): what compiles, how long it took the last time on
 this machine, nothing once it is cached; a progress bar without a rate or a time left until it has moved twice."""
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -34,10 +35,10 @@ def test_the_notice_names_what_compiles_and_the_last_time_it_took(tmp_path):
     assert first[0].startswith("vtsgen: compiling the tiny kernel for this install, once (Numba caches it on disk): "
                                "no earlier compilation recorded on this machine")
     assert first[1].startswith("vtsgen: compiled the tiny kernel in ") and len(first) == 2
-    assert "the tiny kernel" in (tmp_path / "vtsgen" / "compile_times.json").read_text()
+    recorded = json.loads((tmp_path / "vtsgen" / "compile_times.json").read_text())["the tiny kernel"]
     assert run(tmp_path, "numba-1") == []  # cached: nothing to say
     again = run(tmp_path, "numba-2")  # a fresh Numba cache (a new install) on the same machine
-    assert "it took 0 s on this machine last time" in again[0]
+    assert f"it took {recorded:.0f} s on this machine last time" in again[0]
 
 
 def test_a_bar_shows_no_rate_until_it_has_moved_twice(monkeypatch, capsys):
