@@ -47,7 +47,7 @@ def first_call(dispatchers, what: str):
         times = {}
     last = times.get(what)
     when = f"it took {last:.0f} s on this machine last time" if isinstance(last, (int, float)) else \
-        "no earlier compilation recorded on this machine (about a minute on a quiet 2-core one)"
+        "no earlier compilation recorded on this machine (15-60 s on a 2-core one, by what it compiles)"
     progress.stage(f"compiling {what} for this install, once (Numba caches it on disk): {when}")
 
     def record(seconds: float) -> None:
