@@ -66,6 +66,30 @@ def known_keys(c, table: dict, path: str, allowed, required=()) -> bool:
     return True
 
 
+def zone_tables(c, raw, where: str) -> list[tuple[str, dict]] | None:
+    """The ``[[track.zones]]`` tables at ``where`` with their paths; None (said) when they are not tables."""
+    if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
+        c.add(where, "must be [[track.zones]] tables", "write each zone as a [[track.zones]] table")
+        return None
+    return [(f"{where}[{i}]", t) for i, t in enumerate(raw)]
+
+
+def zone_span(c, table: dict, path: str, length: float | None) -> tuple[float | None, float | None]:
+    """A zone's (start, end) in m, start None when it is empty or reversed, or (on a section of ``length``; None on
+    a following track's line, where a zone may lie anywhere) not inside the section."""
+    start, end = (number(c, table, path, k, "m") for k in ("start", "end"))
+    if start is None or end is None:
+        return start, end
+    if not start < end:
+        c.add(path, f"spans {start} m to {end} m: empty or reversed", "give start < end (m)")
+        return None, end
+    if length is not None and not 0 <= start < end <= length:
+        c.add(path, f"spans {start} m to {end} m, not inside the section 0 to {length} m",
+              f"give 0 <= start < end <= {length}")
+        return None, end
+    return start, end
+
+
 def join(path: str, key: str) -> str:
     return key if path in ("", "top level") else f"{path}.{key}"
 

@@ -188,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt as exc:  # Ctrl-C: every temporary file is gone, every target as it was (or as it says)
         print(f"vtsgen {args.command}: {str(exc) or 'interrupted; no output was changed'}", file=sys.stderr)
+        sys.unraisablehook = lambda _: None  # finalizers interrupted too (a cluster's closing connections): the line says all
         return 130
     except OSError as exc:
         import errno
@@ -269,7 +270,7 @@ def _simulate(args) -> int:
         if not args.quiet:  # the indices first: the figures take seconds more
             print(results.format_summary(peaks), flush=True)
         if args.plot:
-            results.plot(ds, args.plot)
+            results.plot(ds, args.plot, peaks)
         ds.close()
     return 0
 

@@ -252,8 +252,9 @@ def _assessment(out: dict, carbodies: list[str], points: list[float]) -> list[di
                 row["pass"], status = None, "invalid"
             rows.append({"item": item, **row, "status": status})
         rows += [{"item": item, "index": k, "value": None, "unit": indices.INDICES[k][0], "limit": None, "level": None,
-                  "source": None, "pass": None, "graded": False, "grade": None, "status": "invalid" if owner in invalid else "not counted",
-                  "reason": _reason(out, item, k)} for k, v in values.items() if v is None]
+                  "source": None, "pass": None, "graded": False, "grade": None,
+                  "status": "invalid" if owner in invalid else "not counted", "reason": _reason(out, item, k)}
+                 for k, v in values.items() if v is None]
     return rows
 
 
@@ -274,7 +275,7 @@ def format_summary(data: dict) -> str:
     for r in data["assessment"]:
         if r["status"] == "not counted":  # one line per vehicle and reason below; every row is in --json
             owner = r["item"].split(":", 1)[0]
-            key = data.get("vehicles", [])[int(owner)] if owner.isdigit() else "probes and points"
+            key = data["vehicles"][int(owner)] if owner.isdigit() else "probes and points"
             uncounted.setdefault(key, []).append(r)
             continue
         scale, unit = {"m": (1e3, "mm"), "Pa": (1e-3, "kPa"), "N": (1e-3, "kN")}.get(r["unit"], (1.0, r["unit"]))
@@ -332,16 +333,17 @@ def ordinal(n: int) -> str:
     return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
 
 
-def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
-    """PNG files in ``directory``, returned: the figures of :func:`figures` and the PSD of the car-body
-    accelerations over the indices' band (from every sample of the window)."""
+def plot(ds: xr.Dataset, directory: str | Path, peaks: dict | None = None) -> list[Path]:
+    """PNG files in ``directory``, returned: the figures of :func:`figures` (``peaks``: the run's summary, when
+    it is at hand) and the PSD of the car-body accelerations over the indices' band (from every sample of the
+    window)."""
     import matplotlib.pyplot as plt
 
     from runtime import indices
 
     directory = Path(directory)
     written = []
-    for name, fig in figures(ds):
+    for name, fig in figures(ds, peaks):
         path = directory / f"{name}.png"
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=120, format="png")
@@ -361,12 +363,12 @@ def plot(ds: xr.Dataset, directory: str | Path) -> list[Path]:
     return written
 
 
-def figures(ds: xr.Dataset):
+def figures(ds: xr.Dataset, peaks: dict | None = None):
     """(name, matplotlib Figure) of a run, each signal against time with the window shaded: per vehicle a
     panel of its wheels' loads and unloading rates, every car body's acceleration (dotted: not counted), the
     rail deflections, the sleepers' signals (ballasted track), the subgrade's deflection and stress (FE track
-    with subgrade_points) in time and their peaks against position with the zones. A long run is drawn at
-    every k-th sample. Legends sit inside their panel or below the axes, never beside them."""
+    with subgrade_points) in time and their peaks (the summary's, ``peaks`` or made here) against position
+    with the zones. A long run is drawn at every k-th sample. Legends sit inside their panel or below the axes, never beside them."""
     import tomllib
 
     import matplotlib
@@ -460,12 +462,12 @@ def figures(ds: xr.Dataset):
         yield "sleepers", fig
     if "subgrade_deflection" in ds:
         zones = tomllib.loads(ds.attrs["scenario"]).get("track", {}).get("zones", [])
-        yield "subgrade", _subgrade_figure(plt, thin, time, note, zones, shade)
+        yield "subgrade", _subgrade_figure(plt, thin, time, note, zones, shade, peaks or summary(ds))
 
 
-def _subgrade_figure(plt, thin, time, note, zones, shade):
-    """The subgrade points' deflection and stress against time (top), and their peaks over the window's records
-    against position, one line per depth, with the zones shaded (bottom)."""
+def _subgrade_figure(plt, thin, time, note, zones, shade, peaks):
+    """The subgrade points' deflection and stress against time (top), and their peaks inside the window (the
+    summary's, over every step) against position, one line per depth, with the zones shaded (bottom)."""
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), layout="constrained")
     inside = thin.in_window_probe.values == 1
     x, depth = thin.point_x.values, thin.point_depth.values
@@ -478,15 +480,16 @@ def _subgrade_figure(plt, thin, time, note, zones, shade):
         shade(top, inside, "a wheel in the window")
         top.set(xlabel="time (s)" + note, ylabel=label)
         top.grid(alpha=0.3)
-        peaks = np.where(inside[:, None], values, -np.inf).max(axis=0) if inside.any() else np.full(x.size, np.nan)
+        found = peaks[f"peak_{name}"]
+        highest = np.array([np.nan if found[str(p)] is None else found[str(p)] * scale for p in thin.point.values])
         for d in sorted(set(depth)):
             at = np.flatnonzero(depth == d)
             at = at[np.argsort(x[at])]
-            bottom.plot(x[at], peaks[at], "o-", ms=3, lw=0.8, label=f"depth {d:g} m")
+            bottom.plot(x[at], highest[at], "o-", ms=3, lw=0.8, label=f"depth {d:g} m")
         for i, zone in enumerate(zones):
             bottom.axvspan(zone["start"], zone["end"], color="0.9", zorder=0, label="zones" if i == 0 else None)
-        bottom.set(xlabel="position x (m)", ylabel="peak " + label.split(" (")[0] + " (" + label.split(" (")[1])
-        bottom.set_title("peak over the records while a wheel is in the window", fontsize=8, loc="left")
+        bottom.set(xlabel="position x (m)", ylabel=f"peak {label}")
+        bottom.set_title("peak while a wheel is in the window (the summary's, over every step)", fontsize=8, loc="left")
         bottom.grid(alpha=0.3)
         bottom.legend(fontsize=7, loc="best")
     fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncol=4, fontsize=7)

@@ -154,10 +154,14 @@ def _listed(values) -> list:
     return [float(v) if math.isfinite(v) else None for v in values]
 
 
+def _value(sums, R, p):
+    """J = (sums / R)^(1/p) per entry (module docstring); NaN where nothing counts (R = 0)."""
+    return np.divide(sums, R, out=np.full_like(sums, np.nan), where=R > 0) ** (1.0 / p)
+
+
 def _norm(sums, slopes, R, p):
-    """J = (sums / R)^(1/p) and dJ/dp = J^(1-p) slopes / R, per entry (module docstring); NaN where J = 0 or
-    nothing counts (R = 0). ``slopes`` (entries, P)."""
-    J = np.divide(sums, R, out=np.full_like(sums, np.nan), where=R > 0) ** (1.0 / p)
+    """J and dJ/dp = J^(1-p) slopes / R, per entry; dJ/dp NaN where J = 0 or nothing counts. ``slopes`` (entries, P)."""
+    J = _value(sums, R, p)
     return J, slopes * _scale(J, R, p, np.nan)[:, None]
 
 
@@ -460,7 +464,7 @@ class Sweeps:
                 checkpoints[i0 + n] = state.copy()
             w, R = self.window[:, self.entries], self.window.sum(axis=0)[self.entries]
             phi, slope = _phi(ys[:, self.entries], self.power)
-            J = _norm((w * phi).sum(axis=0), np.zeros((R.size, 0)), R, self.power)[0]
+            J = _value((w * phi).sum(axis=0), R, self.power)
             seeds = np.ascontiguousarray(w * slope * _scale(J, R, self.power, 0.0))  # (records, K): dJ_k/dy_k(t_r)
             K = len(self.entries)
             lam, grad = np.zeros((K, 3, c.size)), np.zeros((K, len(self.params)))
@@ -523,7 +527,8 @@ def _window(sc, records: int) -> np.ndarray:
     time = np.arange(records) * sc.every * sc.dt
     owner = np.array([int(w.split(":", 1)[0]) for w in train.wheels])
     m = masks(sc.window, train.x0, train.speed, time, owner, len(sc.modules))
-    return np.concatenate([m.vehicle[:, train.carbody_vehicle], m.wheel, np.repeat(m.probe[:, None], len(sc.probes), axis=1)], axis=1).astype(float)
+    probes = np.repeat(m.probe[:, None], len(sc.probes), axis=1)
+    return np.concatenate([m.vehicle[:, train.carbody_vehicle], m.wheel, probes], axis=1).astype(float)
 
 
 # --- the derivative data -----------------------------------------------------------------------------
@@ -682,7 +687,7 @@ def _finite_difference(sc, p: Parameter, outputs: list[str]) -> np.ndarray:
         y = np.concatenate([ds[SIGNALS[name]].values for name in outputs], axis=1)
         w = _window(sc, len(y))[:, _entries(sc, outputs)]
         power = _powers(sc, outputs)
-        J.append(_norm((w * _phi(y, power)[0]).sum(axis=0), np.zeros((y.shape[1], 0)), w.sum(axis=0), power)[0])
+        J.append(_value((w * _phi(y, power)[0]).sum(axis=0), w.sum(axis=0), power))
     return (J[0] - J[1]) / (2 * h)
 
 

@@ -60,16 +60,15 @@ def assemble(names, modules, parameters, speed: float, start: float) -> Train:
         wheel["P"].append(mod.static_wheel_loads(p))
         dofs += [f"{k}:{d}" for d in mod.DOFS]
         wheels += [f"{k}:{w}" for w in mod.WHEELS]
-        for i, dof in enumerate(mod.DOFS):
-            if dof.startswith("carbod") and dof.endswith(".bounce"):
-                body = dof[: -len(".bounce")]
-                several = sum(d.startswith("carbod") and d.endswith(".bounce") for d in mod.DOFS) > 1
-                bodies.append(f"{k}:{mod.NAME}.{body}" if several else f"{k}:{mod.NAME}")
-                carbody.append(offset + i)
-                pitch.append(offset + mod.DOFS.index(f"{body}.pitch"))
-                owner.append(k)
-                name = f"{body}.offset"  # the first car body is the reference: no offset parameter
-                body_offset.append(float(p[mod.PARAMETERS.index(name)]) if name in mod.PARAMETERS else 0.0)
+        bounces = [i for i, d in enumerate(mod.DOFS) if d.startswith("carbod") and d.endswith(".bounce")]
+        for i in bounces:
+            body = mod.DOFS[i][: -len(".bounce")]
+            bodies.append(f"{k}:{mod.NAME}.{body}" if len(bounces) > 1 else f"{k}:{mod.NAME}")
+            carbody.append(offset + i)
+            pitch.append(offset + mod.DOFS.index(f"{body}.pitch"))
+            owner.append(k)
+            name = f"{body}.offset"  # the first car body is the reference: no offset parameter
+            body_offset.append(float(p[mod.PARAMETERS.index(name)]) if name in mod.PARAMETERS else 0.0)
         offset += len(mod.DOFS)
         front -= mod.LENGTH
     cat = lambda key: np.concatenate([np.asarray(x, dtype=float).ravel() for x in wheel[key]])  # noqa: E731

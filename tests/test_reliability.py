@@ -220,7 +220,7 @@ def test_a_failing_summary_leaves_no_output(tmp_path, monkeypatch):
     path.write_text(short())
     (tmp_path / "out.nc").write_text("old")
 
-    def broken(ds, directory):
+    def broken(ds, directory, peaks=None):
         raise InputError("plot", [])
 
     monkeypatch.setattr(results, "plot", broken)
@@ -314,7 +314,8 @@ def test_sweep_options_are_checked(tmp_path, args, words):
     assert not (tmp_path / "out").exists() and time.time() - start < 30
 
 
-def test_a_truncated_case_file_runs_again_and_a_finished_one_does_not(tmp_path, monkeypatch):
+def one_case(tmp_path):
+    """A sweep's first case run into tmp_path/out by a worker's function: (scenario, case, key, out, its row)."""
     path = tmp_path / "s.toml"
     path.write_text(short())
     sc = scenario.load(path)
@@ -322,42 +323,39 @@ def test_a_truncated_case_file_runs_again_and_a_finished_one_does_not(tmp_path, 
     key = sweep.identity(sc)["key"]
     out = tmp_path / "out"
     (out / "cases").mkdir(parents=True)
-    first = sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key)
+    return sc, cases[0], key, out, sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key)
+
+
+def test_a_truncated_case_file_runs_again_and_a_finished_one_does_not(tmp_path, monkeypatch):
+    sc, case, key, out, first = one_case(tmp_path)
     assert first["status"] == "done"
     # a finished case is read back, not computed (Dask may hand it out again after a worker died)
     import runtime.simulation
 
     with monkeypatch.context() as m:
         m.setattr(runtime.simulation, "simulate", lambda *a, **k: pytest.fail("computed twice"))
-        assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key) == first
+        assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), case, str(out), key) == first
     # a truncated one is not finished: it runs again
-    file = out / "cases" / f"{cases[0].id}.nc"
+    file = out / "cases" / f"{case.id}.nc"
     file.write_bytes(file.read_bytes()[:1000])
-    assert sweep.finished_row(out, cases[0], key) is None and not file.exists()
-    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key) == first
+    assert sweep.finished_row(out, case, key) is None and not file.exists()
+    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), case, str(out), key) == first
 
 
 def test_a_damaged_case_file_or_another_sweeps_runs_again(tmp_path, capsys):
     """64 flipped bytes in the middle of a case file (it may still open, with garbage in its arrays) fail its checksum;
     a whole case file of another sweep (another identity) is not this sweep's: both run again, and the row is
     the one the case gives."""
-    path = tmp_path / "s.toml"
-    path.write_text(short())
-    sc = scenario.load(path)
-    _, cases = sweep.parse_vary(["train.speed_kmh=200,250"], sc, None)
-    key = sweep.identity(sc)["key"]
-    out = tmp_path / "out"
-    (out / "cases").mkdir(parents=True)
-    first = sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key)
-    file = out / "cases" / f"{cases[0].id}.nc"
+    sc, case, key, out, first = one_case(tmp_path)
+    file = out / "cases" / f"{case.id}.nc"
     data = bytearray(file.read_bytes())
     middle = len(data) // 2
     data[middle:middle + 64] = bytes(b ^ 0xFF for b in data[middle:middle + 64])
     file.write_bytes(bytes(data))
-    assert sweep.finished_row(out, cases[0], key) is None and not file.exists()
+    assert sweep.finished_row(out, case, key) is None and not file.exists()
     assert "do not match its checksum): the case runs again" in capsys.readouterr().err
-    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), cases[0], str(out), key) == first
-    assert sweep.finished_row(out, cases[0], "another sweep") is None and not file.exists()
+    assert sweep.run_case(sc.data, sc.source, str(sc.base_dir), case, str(out), key) == first
+    assert sweep.finished_row(out, case, "another sweep") is None and not file.exists()
     assert "another sweep's file" in capsys.readouterr().err
 
 

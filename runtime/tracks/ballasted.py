@@ -363,22 +363,15 @@ def sized(c, track: BallastedTrack, path: str = "track") -> BallastedTrack | Non
 
 
 def _zones(c, raw, where, length) -> list:
-    from modelgen.checks import known_keys, number
+    from modelgen.checks import known_keys, number, zone_span, zone_tables
 
-    if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
-        c.add(where, "must be [[track.zones]] tables", "write each zone as a [[track.zones]] table")
+    tables = zone_tables(c, raw, where)
+    if tables is None:
         return [None]
     zones = []
-    for i, t in enumerate(raw):
-        p = f"{where}[{i}]"
+    for p, t in tables:
         known_keys(c, t, p, {"start": "m", "end": "m", **ZONE_KEYS}, required={"start", "end"})
-        start, end = (number(c, t, p, k, "m") for k in ("start", "end"))
-        if start is not None and end is not None and not start < end:
-            c.add(p, f"spans {start} m to {end} m: empty or reversed", "give start < end")
-            start = None
-        elif start is not None and end is not None and length is not None and not 0 <= start < end <= length:
-            c.add(p, f"spans {start} m to {end} m, not inside the section 0 to {length} m", f"give 0 <= start < end <= {length}")
-            start = None
+        start, end = zone_span(c, t, p, length)
         changes = tuple((k, number(c, t, p, k, unit, positive=True, allow_zero=k in ZERO_ALLOWED or k == "ballast.stiffness"))
                         for k, unit in ZONE_KEYS.items() if k in t)
         if not changes:

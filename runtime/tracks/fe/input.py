@@ -199,14 +199,13 @@ def _layers(c, raw, where) -> list | None:
 
 
 def _zones(c, raw, where, length, names) -> list:
-    from modelgen.checks import join, known_keys, number
+    from modelgen.checks import join, known_keys, number, zone_span, zone_tables
 
-    if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
-        c.add(where, "must be [[track.zones]] tables", "write each zone as a [[track.zones]] table")
+    tables = zone_tables(c, raw, where)
+    if tables is None:
         return [None]
     zones = []
-    for i, t in enumerate(raw):
-        p = f"{where}[{i}]"
+    for p, t in tables:
         known_keys(c, t, p, ZONE_KEYS, required={"layer", "start", "end"})
         layer = t.get("layer")
         if "layer" in t and names is not None and layer not in names:
@@ -214,14 +213,7 @@ def _zones(c, raw, where, length, names) -> list:
             c.add(join(p, "layer"), f"names no layer of the section: {layer!r}",
                   f"use one of {', '.join(names)}" + (f" (did you mean {close[0]!r}?)" if close else ""))
             layer = None
-        start, end = (number(c, t, p, k, "m") for k in ("start", "end"))
-        if start is not None and end is not None and length is not None and not 0 <= start < end <= length:
-            c.add(p, f"spans {start} m to {end} m, not inside the section 0 to {length} m",
-                  f"give 0 <= start < end <= {length}")
-            start = None
-        elif start is not None and end is not None and not start < end:  # a following track's line: anywhere
-            c.add(p, f"spans {start} m to {end} m: empty or reversed", "give start < end (m, line positions)")
-            start = None
+        start, end = zone_span(c, t, p, length)
         props = [number(c, t, p, "youngs_modulus", "Pa", positive=True), _poisson(c, t, p),
                  number(c, t, p, "density", "kg/m^3", positive=True)]
         if not any(k in t for k in ("youngs_modulus", "poisson_ratio", "density")):
