@@ -289,12 +289,18 @@ def _offsets(names) -> np.ndarray:
 _FAST = {"reassoc", "contract"}
 
 
+# Flags passed as numbers, not booleans: Numba compiles a function once per literal value of a flag
+# argument, and once for all values of a number.
+TRANSPOSED, AS_IS = 1.0, 0.0
+
+
 @numba.njit(cache=True, fastmath=_FAST)
-def _block_dot(A, x, out, rows, cols, transpose, scale=1.0, add=False):
-    """out = scale A x (or scale A^T x), or out += that with ``add``, for A block diagonal with blocks
-    rows[k]:rows[k+1] x cols[k]:cols[k+1]."""
+def _block_dot(A, x, out, rows, cols, transpose, scale, beta):
+    """out = scale A x + beta out (A^T x with ``transpose`` TRANSPOSED), beta 0 (out not read) or 1, for A block
+    diagonal with blocks rows[k]:rows[k+1] x cols[k]:cols[k+1]."""
+    add = beta != 0.0
     for k in range(rows.size - 1):
-        if transpose:
+        if transpose != AS_IS:
             for j in range(cols[k], cols[k + 1]):
                 t = 0.0
                 for i in range(rows[k], rows[k + 1]):
@@ -418,14 +424,14 @@ def _rows_times(X, A):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _rows_dot(A, X, rows, cols, transpose, out, alpha, beta):
-    """out = alpha A x + beta out (or alpha A^T x + beta out) for each row x of X, beta 0 or 1 as in _times, A block
+    """out = alpha A x + beta out (A^T x with ``transpose`` TRANSPOSED) for each row x of X, beta 0 or 1 as in _times, A block
     diagonal as in _block_dot: by blocks for one or two rows, as one dense product for more (faster at these
     sizes)."""
     B = X.shape[0]
     if B <= 2:
         for b in range(B):
-            _block_dot(A, X[b], out[b], rows, cols, transpose, alpha, beta != 0.0)
-    elif transpose:
+            _block_dot(A, X[b], out[b], rows, cols, transpose, alpha, beta)
+    elif transpose != AS_IS:
         _times(X, A, out, alpha, beta)
     else:
         _times_T(X, A, out, alpha, beta)
@@ -579,7 +585,13 @@ def _shapes(x, trk, derivatives, third, wk):
             basis[w] = 0.0
             element[w] = -1
             continue
-        e = min(max(np.searchsorted(nodes, x[w], side="right") - 1, 0), nodes.size - 2)
+        e, top = 0, nodes.size - 2  # the element: nodes[e] <= x < nodes[e + 1] by bisection, the last one closed
+        while e < top:
+            mid = (e + top + 1) // 2
+            if nodes[mid] <= x[w]:
+                e = mid
+            else:
+                top = mid - 1
         h = nodes[e + 1] - nodes[e]
         t = (x[w] - nodes[e]) / h
         h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
@@ -749,10 +761,10 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
             mu_q[b, k] = s.a0 * u[b, k] + s.a2 * v[b, k] + s.a3 * a[b, k]
             cu_q[b, k] = s.a1 * u[b, k] + s.a4 * v[b, k] + s.a5 * a[b, k]
     dofs, wheels = veh.dofs, veh.wheels
-    _rows_dot(veh.M, mu_q, dofs, dofs, False, f_q, 1.0, 0.0)
-    _rows_dot(veh.C, cu_q, dofs, dofs, False, f_q, 1.0, 1.0)
-    _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, False, f_q, -1.0, 1.0)
-    _rows_dot(veh.Cc, cu_q, dofs, wheels, True, w, -1.0, 0.0)
+    _rows_dot(veh.M, mu_q, dofs, dofs, AS_IS, f_q, 1.0, 0.0)
+    _rows_dot(veh.C, cu_q, dofs, dofs, AS_IS, f_q, 1.0, 1.0)
+    _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, AS_IS, f_q, -1.0, 1.0)
+    _rows_dot(veh.Cc, cu_q, dofs, wheels, TRANSPOSED, w, -1.0, 0.0)
     for b in range(B):
         for j in range(W):
             w[b, j] += m[j] * at_wheels[b, j] + c1[j] * at_wheels[B + b, j]
@@ -780,8 +792,8 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     dofs, wheels, inv_lam, m = veh.dofs, veh.wheels, trk.inv_lam, veh.m
     y, P_k, c = np.empty(f_q.shape), w.copy(), np.empty(b_A.shape)
     Pc, P1c, at = np.empty((B, W)), np.empty((B, W)), np.empty((B, W))
-    _rows_dot(veh.Sinv, f_q, dofs, dofs, False, y, 1.0, 0.0)
-    _rows_dot(veh.Gq, y, dofs, wheels, True, P_k, 1.0, 1.0)
+    _rows_dot(veh.Sinv, f_q, dofs, dofs, AS_IS, y, 1.0, 0.0)
+    _rows_dot(veh.Gq, y, dofs, wheels, TRANSPOSED, P_k, 1.0, 1.0)
     for b in range(B):
         for n in range(N):
             c[b, n] = b_A[b, n] * inv_lam[n]
@@ -789,7 +801,7 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     if full:
         _times(c, wk.dPhi, P1c, 1.0, 0.0)
     if s.symmetric:
-        _rows_dot(veh.Xinv, P_k, wheels, wheels, False, force, 1.0, 0.0)
+        _rows_dot(veh.Xinv, P_k, wheels, wheels, AS_IS, force, 1.0, 0.0)
         for b in range(B):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
             for j in range(W):
                 force[b, j] -= Pc[b, j]
@@ -799,15 +811,15 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         for b in range(B):
             for j in range(W):
                 force[b, j] = P_k[b, j]
-        _rows_dot(veh.X, Pc, wheels, wheels, False, force, -1.0, 1.0)
+        _rows_dot(veh.X, Pc, wheels, wheels, AS_IS, force, -1.0, 1.0)
         if full:
-            _rows_dot(veh.X2, P1c, wheels, wheels, False, force, -1.0, 1.0)
+            _rows_dot(veh.X2, P1c, wheels, wheels, AS_IS, force, -1.0, 1.0)
             _times(c, wk.ddPhi, at, 1.0, 0.0)
             for b in range(B):
                 for j in range(W):
                     force[b, j] -= s.V * s.V * m[j] * at[b, j]
         if s.correction:
-            _rows_dot(veh.Xd, b_d, wheels, wheels, False, force, -1.0, 1.0)
+            _rows_dot(veh.Xd, b_d, wheels, wheels, AS_IS, force, -1.0, 1.0)
         _lu_solve_rows(wk.system, wk.pivots, force)
     for b in range(B):
         for n in range(N):
@@ -818,13 +830,13 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
             at[b, j] = Pc[b, j]
     _times_T(force, wk.LPhi, A, 1.0, 1.0)
     _times_T(force, wk.gram[0], at, 1.0, 1.0)
-    _rows_dot(veh.Z, at, dofs, wheels, False, q, 1.0, 1.0)
+    _rows_dot(veh.Z, at, dofs, wheels, AS_IS, q, 1.0, 1.0)
     if s.correction:
         for b in range(B):
             for j in range(W):
                 d[b, j] = b_d[b, j]
         _times(force, wk.R, d, 1.0, 1.0)  # R symmetric
-        _rows_dot(veh.Zk, d, dofs, wheels, False, q, 1.0, 1.0)
+        _rows_dot(veh.Zk, d, dofs, wheels, AS_IS, q, 1.0, 1.0)
     else:
         d[:] = 0.0
     if full:
@@ -832,7 +844,7 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
             for j in range(W):
                 at[b, j] = P1c[b, j]
         _times_T(force, wk.gram[1], at, 1.0, 1.0)
-        _rows_dot(veh.Zc, at, dofs, wheels, False, q, s.e * s.V, 1.0)
+        _rows_dot(veh.Zc, at, dofs, wheels, AS_IS, q, s.e * s.V, 1.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST, inline="always")
@@ -872,16 +884,16 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
     full = s.e != 0.0
     t_w, t_q = np.empty(W), np.empty(nq)
     at_bar = np.empty(W)  # q = y + Z (Phi^T c + G0 P) + Zk d + e V Zc (Phi'^T c + G1 P)
-    _block_dot(veh.Z, q_bar, at_bar, veh.dofs, veh.wheels, True)
+    _block_dot(veh.Z, q_bar, at_bar, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
     c_bar = A_bar + np.dot(wk.Phi, at_bar)
     force_bar = np.dot(at_bar, wk.gram[0]) + np.dot(A_bar, wk.LPhi)  # A = c + Lambda^-1 Phi P
     bd_bar[:] = 0.0
     if s.correction:  # d = R P + b_d
-        _block_dot(veh.Zk, q_bar, t_w, veh.dofs, veh.wheels, True)
+        _block_dot(veh.Zk, q_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
         bd_bar[:] = d_bar + t_w
         force_bar += np.dot(wk.R, bd_bar)
     if full:
-        _block_dot(veh.Zc, q_bar, t_w, veh.dofs, veh.wheels, True)
+        _block_dot(veh.Zc, q_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
         at1_bar = s.e * s.V * t_w
         c_bar += np.dot(wk.dPhi, at1_bar)
         force_bar += np.dot(at1_bar, wk.gram[1])
@@ -889,7 +901,7 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
         forward(wk.system, force_bar, force_bar)
         backward(wk.system, force_bar, force_bar)
         Pk_bar = np.empty(W)
-        _block_dot(veh.Xinv, force_bar, Pk_bar, veh.wheels, veh.wheels, False)
+        _block_dot(veh.Xinv, force_bar, Pk_bar, veh.wheels, veh.wheels, AS_IS, 1.0, 0.0)
         c_bar -= np.dot(wk.Phi, force_bar)
     else:  # M_z P = P_k - (X Phi^T c + ... + Xd b_d)
         _lu_solve_transposed(wk.system, wk.pivots, force_bar)
@@ -902,9 +914,9 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
     bA_bar[:] = c_bar * trk.inv_lam  # c = Lambda^-1 b_A
     w_bar[:] = Pk_bar  # P_k = w + Gq^T y
     y_bar = q_bar.copy()
-    _block_dot(veh.Gq, Pk_bar, t_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Gq, Pk_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     y_bar += t_q
-    _block_dot(veh.Sinv, y_bar, f_bar, veh.dofs, veh.dofs, False)  # y = S_qq^-1 f_q (S_qq symmetric)
+    _block_dot(veh.Sinv, y_bar, f_bar, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)  # y = S_qq^-1 f_q (S_qq symmetric)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -912,12 +924,12 @@ def _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, u_bar, v_bar, a_bar):
     """The transpose of _rhs, added to (u_bar, v_bar, a_bar) (q and A entries)."""
     N = bA_bar.size
     mu_q, cu_q, t_w = np.empty(nq), np.empty(nq), np.empty(w_bar.size)
-    _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, False)
-    _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
+    _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
     t_q = np.empty(nq)
-    _block_dot(veh.Cc, w_bar, t_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Cc, w_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     cu_q -= t_q
-    _block_dot(veh.Cc, f_bar, t_w, veh.dofs, veh.wheels, True)
+    _block_dot(veh.Cc, f_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
     mu_A = bA_bar + np.dot(wk.Phi, veh.m * w_bar)
     cu_A = trk.D * bA_bar + np.dot(wk.Phi, veh.c1 * w_bar - t_w)
     if s.e != 0.0:
@@ -995,8 +1007,8 @@ def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
             zd[j] += V * at[1, j]
             zdd[j] += 2.0 * V * at[5, j] + V * V * at[2, j]
     n, P_row = u.size, P.reshape((1, W))  # the blocks read u[:nq], v[:nq] only
-    _rows_dot(veh.Kc, u.reshape((1, n)), veh.dofs, veh.wheels, True, P_row, 1.0, 0.0)
-    _rows_dot(veh.Cc, v.reshape((1, n)), veh.dofs, veh.wheels, True, P_row, 1.0, 1.0)
+    _rows_dot(veh.Kc, u.reshape((1, n)), veh.dofs, veh.wheels, TRANSPOSED, P_row, 1.0, 0.0)
+    _rows_dot(veh.Cc, v.reshape((1, n)), veh.dofs, veh.wheels, TRANSPOSED, P_row, 1.0, 1.0)
     for j in range(W):
         P[j] += static[j] - veh.k1[j] * z[j] - veh.c1[j] * zd[j] - veh.m[j] * zdd[j]
 
@@ -1062,15 +1074,15 @@ def _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A):
         j = nq + N + w
         cu_z[w] = s.a1 * u[j] + s.a4 * v[j] + s.a5 * a[j]
         f_z[w] = m[w] * (s.a0 * u[j] + s.a2 * v[j] + s.a3 * a[j]) + c1[w] * cu_z[w]
-    _block_dot(veh.Mu, u, f_q, veh.dofs, veh.dofs, False)
-    _block_dot(veh.Mv, v, t_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.Mu, u, f_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
+    _block_dot(veh.Mv, v, t_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
     f_q += t_q
-    _block_dot(veh.Ma, a, t_q, veh.dofs, veh.dofs, False)
+    _block_dot(veh.Ma, a, t_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
     f_q += t_q
-    _block_dot(veh.Cc, cu_z, t_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Cc, cu_z, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     f_q -= t_q
     t_w = np.empty(W)
-    _block_dot(veh.Cc, cu_q, t_w, veh.dofs, veh.wheels, True)
+    _block_dot(veh.Cc, cu_q, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
     f_z -= t_w
 
 
@@ -1079,10 +1091,10 @@ def _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b):
     """The parts of the Hertz step before the contact: y = S_qq^-1 f_q, z_k = X^-1 (f_z + Gq^T y),
     L_b = Lambda^-1 b_A; returns Phi^T L_b."""
     W = f_z.size
-    _block_dot(veh.Sinv, f_q, y, veh.dofs, veh.dofs, False)
+    _block_dot(veh.Sinv, f_q, y, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
     t_w = np.empty(W)
-    _block_dot(veh.Gq, y, t_w, veh.dofs, veh.wheels, True)
-    _block_dot(veh.Xinv, f_z + t_w, z_k, veh.wheels, veh.wheels, False)
+    _block_dot(veh.Gq, y, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
+    _block_dot(veh.Xinv, f_z + t_w, z_k, veh.wheels, veh.wheels, AS_IS, 1.0, 0.0)
     inv_lam = trk.inv_lam
     for n in range(b_A.size):
         L_b[n] = b_A[n] * inv_lam[n]
@@ -1095,9 +1107,9 @@ def _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z):
     z = z_k - X^-1 P, q = y + Z z."""
     A[:] = L_b + np.dot(wk.LPhi, P)
     t_w = np.empty(P.size)
-    _block_dot(veh.Xinv, P, t_w, veh.wheels, veh.wheels, False)
+    _block_dot(veh.Xinv, P, t_w, veh.wheels, veh.wheels, AS_IS, 1.0, 0.0)
     z[:] = z_k - t_w
-    _block_dot(veh.Z, z, q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Z, z, q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     q += y
 
 

@@ -41,10 +41,10 @@ import numba
 import numpy as np
 from numba.experimental import structref
 
-from runtime.compiled import (_FAST, SINE, _Fields, _FieldsType, _at_wheels, _block_dot, _eliminate_hertz,
-                              _finish_hertz, _lu_factor, _lu_solve, _lu_solve_transposed, _newmark_update, _operator,
-                              _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step,
-                              _step_hertz, _wheels, hermite_form, hermite_table)
+from runtime.compiled import (_FAST, AS_IS, SINE, TRANSPOSED, _Fields, _FieldsType, _at_wheels, _block_dot,
+                              _eliminate_hertz, _finish_hertz, _lu_factor, _lu_solve, _lu_solve_transposed,
+                              _newmark_update, _operator, _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_times,
+                              _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form, hermite_table)
 
 @structref.register
 class _DirectionsType(_FieldsType):
@@ -261,17 +261,17 @@ def _vehicle_load(veh, dirs, j, q, vq, aq, z, zd, zdd, L_q, L_w):
     for w in range(z.size):
         L_w[w] += dPs[w] - dk1[w] * z[w] - dc1[w] * zd[w] - dm[w] * zdd[w]
     if nz[0]:
-        _block_dot(dirs.dM[j], aq, L_q, dofs, dofs, False, -1.0, True)
+        _block_dot(dirs.dM[j], aq, L_q, dofs, dofs, AS_IS, -1.0, 1.0)
     if nz[1]:
-        _block_dot(dirs.dC[j], vq, L_q, dofs, dofs, False, -1.0, True)
+        _block_dot(dirs.dC[j], vq, L_q, dofs, dofs, AS_IS, -1.0, 1.0)
     if nz[2]:
-        _block_dot(dirs.dK[j], q, L_q, dofs, dofs, False, -1.0, True)
+        _block_dot(dirs.dK[j], q, L_q, dofs, dofs, AS_IS, -1.0, 1.0)
     if nz[3]:
-        _block_dot(dirs.dKc[j], q, L_w, dofs, wheels, True, 1.0, True)
-        _block_dot(dirs.dKc[j], z, L_q, dofs, wheels, False, 1.0, True)
+        _block_dot(dirs.dKc[j], q, L_w, dofs, wheels, TRANSPOSED, 1.0, 1.0)
+        _block_dot(dirs.dKc[j], z, L_q, dofs, wheels, AS_IS, 1.0, 1.0)
     if nz[4]:
-        _block_dot(dirs.dCc[j], vq, L_w, dofs, wheels, True, 1.0, True)
-        _block_dot(dirs.dCc[j], zd, L_q, dofs, wheels, False, 1.0, True)
+        _block_dot(dirs.dCc[j], vq, L_w, dofs, wheels, TRANSPOSED, 1.0, 1.0)
+        _block_dot(dirs.dCc[j], zd, L_q, dofs, wheels, AS_IS, 1.0, 1.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -303,8 +303,8 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
             dzd += e * (dV * prod[1] + V * ddPA)
             dzdd += e * (2 * dV * prod[5] + 2 * V * ddPV + 2 * V * dV * prod[2] + V * V * dddPA)
         L_w[:] = -(veh.k1 * dz + veh.c1 * dzd + veh.m * dzdd)
-        _block_dot(veh.Kc, dz, L_q, veh.dofs, veh.wheels, False)
-        _block_dot(veh.Cc, dzd, t_q, veh.dofs, veh.wheels, False)
+        _block_dot(veh.Kc, dz, L_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
+        _block_dot(veh.Cc, dzd, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
         L_q += t_q
     if dirs.vehicle[j]:
         _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], z, zd, zdd, L_q, L_w)
@@ -341,9 +341,9 @@ def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
     """The transpose of the state-linear part of compiled._wheels' P: adds P_bar's adjoint to the state's."""
     N, W = wk.Phi.shape
     t_q = np.empty(nq)
-    _block_dot(veh.Kc, P_bar, t_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Kc, P_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     u_bar[:nq] += t_q
-    _block_dot(veh.Cc, P_bar, t_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Cc, P_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     v_bar[:nq] += t_q
     z_bar, zd_bar, zdd_bar = -veh.k1 * P_bar, -veh.c1 * P_bar, -veh.m * P_bar
     u_bar[nq:nq + N] += np.dot(wk.Phi, z_bar)
@@ -706,11 +706,11 @@ def _rhs_hertz_T(veh, trk, s, f_bar, fz_bar, bA_bar, nq, u_bar, v_bar, a_bar):
     """The transpose of compiled._rhs_hertz, added to (u_bar, v_bar, a_bar) (q, A and z entries)."""
     W = fz_bar.size
     mu_q, cu_q, t_q, t_w = np.empty(nq), np.empty(nq), np.empty(nq), np.empty(W)
-    _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, False)
-    _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, False)
-    _block_dot(veh.Cc, fz_bar, t_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
+    _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
+    _block_dot(veh.Cc, fz_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     cu_q -= t_q
-    _block_dot(veh.Cc, f_bar, t_w, veh.dofs, veh.wheels, True)
+    _block_dot(veh.Cc, f_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
     mu = np.concatenate((mu_q, bA_bar, veh.m * fz_bar))
     cu = np.concatenate((cu_q, trk.D * bA_bar, veh.c1 * fz_bar - t_w))
     for k in range(mu.size):
@@ -728,10 +728,10 @@ def _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, u_bar, v_b
     n = nq + N + W
     q_bar, A_bar, z_bar = new_bar[:nq], new_bar[nq:nq + N], new_bar[nq + N:n].copy()
     t_w, t_q = np.empty(W), np.empty(nq)
-    _block_dot(veh.Z, q_bar, t_w, veh.dofs, veh.wheels, True)  # q = y + Z z
+    _block_dot(veh.Z, q_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)  # q = y + Z z
     z_bar += t_w
     y_bar = q_bar.copy()
-    _block_dot(veh.Xinv, z_bar, t_w, veh.wheels, veh.wheels, True)  # z = z_k - X^-1 P, A = L_b + Lambda^-1 Phi P
+    _block_dot(veh.Xinv, z_bar, t_w, veh.wheels, veh.wheels, TRANSPOSED, 1.0, 0.0)  # z = z_k - X^-1 P, A = L_b + Lambda^-1 Phi P
     P_bar = np.dot(A_bar, wk.LPhi) - t_w
     c_bar = new_bar[n:] + D * P_bar  # dP = D ddelta + p_G
     pG_bar = P_bar.copy()
@@ -740,11 +740,11 @@ def _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, u_bar, v_b
     Lb_bar = A_bar - np.dot(wk.Phi, c_bar)
     pG_bar -= np.dot(c_bar, wk.system)
     fz_bar = np.empty(W)
-    _block_dot(veh.Xinv, zk_bar, fz_bar, veh.wheels, veh.wheels, True)  # z_k = X^-1 (f_z + Gq^T y)
-    _block_dot(veh.Gq, fz_bar, t_q, veh.dofs, veh.wheels, False)
+    _block_dot(veh.Xinv, zk_bar, fz_bar, veh.wheels, veh.wheels, TRANSPOSED, 1.0, 0.0)  # z_k = X^-1 (f_z + Gq^T y)
+    _block_dot(veh.Gq, fz_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     y_bar += t_q
     fq_bar = np.empty(nq)
-    _block_dot(veh.Sinv, y_bar, fq_bar, veh.dofs, veh.dofs, False)  # y = S_qq^-1 f_q (S_qq symmetric)
+    _block_dot(veh.Sinv, y_bar, fq_bar, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)  # y = S_qq^-1 f_q (S_qq symmetric)
     bA_bar = Lb_bar * trk.inv_lam  # L_b = Lambda^-1 b_A
     for j in range(grad.size):
         L = loads[j]
