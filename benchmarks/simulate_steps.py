@@ -6,7 +6,11 @@ wheels), 350 km/h, dt = 1e-4 s, the whole train on the section. ``--track beam``
 with 200 modes. ``--track fe``: the section of examples/embankment_soft_zone.toml (without its soft
 zone) lengthened to 300 m, 200 modes (solved and cached on first use, which takes a few minutes).
 ``--track ballasted``: the compiled step on Zhai's ballasted track (examples/zhai_ballasted.toml, 300 m, 200
-modes) against the FE track's, nothing else.
+modes) against the FE track's, nothing else. ``--scaling``: the compiled default step on the beam against the
+number of modes (100 to 800, the reference train) and of wheels (8 to 64: 2 to 16 coaches, 200 modes), each
+with its cost per mode or per W N + W^2 relative to the smallest, nothing else. ``--against REV``: the compiled
+default step of this tree against that of the commit REV (a git worktree), on the beam, the FE and the ballasted
+track, in child processes taking turns, nothing else.
 
 Printed: the dense baseline, the NumPy structured step and the compiled one in the default
 configuration (full formulation, static correction), then the compiled step in each combination of
@@ -15,7 +19,7 @@ step of the earlier versions), and the compiled step with Hertz contact against 
 compatibility step. Each is the best of 7 interleaved repeats, one BLAS thread for all, so
 the ratios measure the methods on this shared machine. Usage:
 
-    python benchmarks/simulate_steps.py [--track beam|fe|ballasted] [--steps N]
+    python benchmarks/simulate_steps.py [--track beam|fe|ballasted] [--scaling] [--against REV] [--steps N]
 """
 
 from __future__ import annotations
@@ -106,12 +110,112 @@ def measure(track: str, steps: int) -> dict:
             "difference": float(np.abs(finals["compiled"] - finals["dense baseline"]).max() / scale)}
 
 
+def scaling(steps: int) -> dict:
+    """Seconds per compiled default step on the beam against the modes N (the reference train, dt = 5e-5 s so
+    that 800 modes are resolved) and against the wheels W (coaches on a section twice the train's length, 200
+    modes), printed with the cost per N and per (W N + W^2), each relative to the first row."""
+    sc = reference("beam")
+    modes = {N: sc.replaced({"track.modes": N, "solver.dt": 5e-5}) for N in (100, 200, 400, 800)}
+    wheels = {}
+    for coaches in (2, 4, 8, 16):
+        length = max(300.0, 60.0 * coaches)
+        wheels[4 * coaches] = scenario.from_dict(sc.data | {
+            "train": sc.data["train"] | {"vehicles": ["double_deck_coach"] * coaches, "start": length - 40.0},
+            "track": sc.data["track"] | {"length": length}}, sc.source, sc.base_dir)
+    with threadpool_limits(limits=1):
+        by_modes = timed({N: prepared(CompiledStepper, s) for N, s in modes.items()}, steps)
+        by_wheels = timed({W: prepared(CompiledStepper, s) for W, s in wheels.items()}, steps)
+    print("compiled default step against the number of modes (reference train, 32 wheels):")
+    first = by_modes[100] / 100
+    for N, cost in by_modes.items():
+        print(f"  {N:4d} modes  {cost * 1e6:7.1f} us/step  per mode {cost / N / first:5.2f} x that of 100 modes")
+    print("compiled default step against the number of wheels (coaches, 200 modes):")
+    first = by_wheels[8] / (8 * 200 + 64)
+    for W, cost in by_wheels.items():
+        print(f"  {W:3d} wheels  {cost * 1e6:7.1f} us/step  per (W N + W^2) {cost / (W * 200 + W * W) / first:5.2f} x "
+              "that of 8 wheels")
+    return {"modes": by_modes, "wheels": by_wheels}
+
+
+# A child's measurement, run in either tree: only the interfaces both have (this file's reference() inlined).
+CHILD = """
+import json, sys, time, tomllib
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from threadpoolctl import threadpool_limits
+from runtime import scenario
+from runtime.compiled import CompiledStepper
+from runtime.simulation import build
+examples, steps = Path(sys.argv[1]) / "examples", int(sys.argv[2])
+sc = scenario.load(examples / "reference_train.toml")
+fe = tomllib.loads((examples / "embankment_soft_zone.toml").read_text())["track"]
+fe = {k: v for k, v in fe.items() if k != "zones"} | {"length": 300.0}
+zhai = tomllib.loads((examples / "zhai_ballasted.toml").read_text())["track"]
+zhai = {k: v for k, v in zhai.items() if k != "max_frequency"} | {"length": 300.0, "modes": 200}
+tracks = {"beam": sc, "fe": scenario.from_dict(sc.data | {"track": fe, "solver": sc.data["solver"] | {"dt": 1e-4}},
+                                               sc.source, sc.base_dir),
+          "ballasted": scenario.from_dict(sc.data | {"track": zhai}, sc.source, sc.base_dir)}
+best = {}
+with threadpool_limits(limits=1):
+    for name, s in tracks.items():
+        coupling, newmark = build(s)
+        stepper = CompiledStepper(coupling, newmark)
+        u, v, a = coupling.initial_state(s.initial)
+        stepper.advance(0, 2, u, v, a, 1)
+        best[name] = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            stepper.advance(0, steps, u, v, a, steps)
+            best[name] = min(best[name], (time.perf_counter() - start) / steps)
+print(json.dumps(best))
+"""
+
+
+def against(rev: str, steps: int, rounds: int = 3) -> dict:
+    """Seconds per compiled default step of this tree and of the commit ``rev`` on each track: the best of
+    ``rounds`` child runs of each, taking turns; printed with their ratio."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    root = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as folder:
+        tree = Path(folder) / "before"
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev], check=True,
+                       capture_output=True)
+        try:
+            best = {}
+            for _ in range(rounds):
+                for label, path in ((rev, tree), ("this tree", root)):
+                    run = subprocess.run([sys.executable, "-c", CHILD, str(path), str(steps)], check=True,
+                                         capture_output=True, text=True, cwd=path)
+                    for track, t in json.loads(run.stdout.splitlines()[-1]).items():
+                        best[label, track] = min(best.get((label, track), np.inf), t)
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], check=True)
+    print("compiled default step (full formulation, static correction), reference train, one BLAS thread:")
+    for track in ("beam", "fe", "ballasted"):
+        before, now = best[rev, track], best["this tree", track]
+        print(f"  {track:9s} {rev}: {before * 1e6:6.1f} us/step, this tree: {now * 1e6:6.1f} us/step, "
+              f"{now / before:.2f} x")
+    return best
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--track", choices=("beam", "fe", "ballasted"), default="beam",
                         help="ballasted: its compiled step against the FE track's, nothing else")
+    parser.add_argument("--scaling", action="store_true", help="the step against the modes and the wheels, nothing else")
     parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--against", metavar="REV", help="this tree's step against the commit REV's, nothing else")
     args = parser.parse_args()
+    if args.against:
+        against(args.against, 10 * args.steps)
+        return
+    if args.scaling:
+        scaling(10 * args.steps)
+        return
     if args.track == "ballasted":
         print("reference train, compiled default step (full formulation, static correction), one BLAS thread:")
         ballasted_against_fe(10 * args.steps)

@@ -101,22 +101,25 @@ class Vehicle(_Fields):
 
 
 class Track(_Fields):
-    """The track's constants of a run (TrackKernel, the beam residual's T(x_i - x_j), the modal damping D,
-    Lambda, 1 / Lambda and 1 / sqrt(Lambda))."""
+    """The track's constants of a run (TrackKernel; params[4] the spacing of the beam's Gram table), the beam's
+    terms in x_i - x_j (``difference``: the residual's T, the Gram matrices' T_G, T_G', T_G''), the modal damping D, Lambda and 1 / Lambda, and ``flexibility``, what the Gram
+    matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi are read from at the wheels (_grams): the beam's table of
+    T_G and its first four derivatives (runtime.tracks.beam.gram_table), a Hermite track's flexibility of the
+    rail DOFs F = Phi_r Lambda^-1 Phi_r^T (Phi_r: the modes' deflections and slopes at the rail nodes)."""
 
     fields = ("kind", "params", "nodes", "values", "slopes", "residual", "difference", "D", "Lam", "inv_lam",
-              "inv_root_lam")
+              "flexibility")
 
 
 class Work(_Fields):
-    """Per-step arrays: shapes and their x-derivatives at the wheels (N, W), Lambda^-1 Phi, (Lambda^-1/2 Phi)^T
-    (W, N), the Hermite shapes and their x-derivatives wheel-major (4, W, N), R, the W x W system (factors in
-    place, or T with Hertz contact) and its pivots, each wheel's element and Hermite basis (values,
-    x-derivatives), scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
-    (k = 0, 1)."""
+    """Per-step arrays: shapes and their x-derivatives at the wheels (N, W), Lambda^-1 Phi, the Hermite shapes
+    and their x-derivatives wheel-major (4, W, N), R, the W x W system (factors in place, or T with Hertz
+    contact) and its pivots, each wheel's element and Hermite basis (values, first and second x-derivatives),
+    scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
+    (k = 0, 1, 2)."""
 
-    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "scaled", "columns", "R", "system", "pivots", "element",
-              "basis", "scratch", "gram")
+    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "columns", "R", "system", "pivots", "element", "basis",
+              "scratch", "gram")
 
 
 for _proxy, _type in ((Vehicle, _VehicleType), (Track, _TrackType), (Work, _WorkType)):
@@ -200,15 +203,27 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
         Mu=f(a0 * tr.M + a1 * tr.C), Mv=f(a2 * tr.M + a4 * tr.C), Ma=f(a3 * tr.M + a5 * tr.C), M=f(tr.M), C=f(tr.C),
         K=f(tr.K), Kc=f(tr.Kc), Cc=f(tr.Cc), m=f(tr.wheel_mass), c1=f(tr.wheel_damping), k1=f(tr.wheel_stiffness),
         Ps=f(tr.static_load), x0=f(tr.x0 - coupling.origin), dofs=_offsets(tr.dofs), wheels=_offsets(tr.wheels))
-    difference = np.zeros((coupling.W, coupling.W))  # the beam residual's T(x_i - x_j): constant as the wheels move together
-    if kernel.kind == SINE and coupling.correction:
-        from runtime.tracks.beam import periodic_hermite
+    # the beam's terms in x_i - x_j, constant as the wheels move together: the residual's T and the Gram
+    # matrices' T_G^(k), k = 0, 1, 2 (runtime.tracks.beam.gram_table), these as their sums over the modes
+    difference = np.zeros((4, coupling.W, coupling.W))
+    if kernel.kind == SINE:
+        from runtime.tracks.beam import gram_table, periodic_hermite
 
-        difference = periodic_hermite(tr.x0[:, None] - tr.x0[None, :], kernel.params[2], *kernel.residual,
-                                      kernel.params[3])
-    track = Track(kind=kernel.kind, params=kernel.params, nodes=kernel.nodes, values=kernel.values,
-                  slopes=kernel.slopes, residual=kernel.residual, difference=f(difference), D=f(stepper.D),
-                  Lam=f(stepper.Lam), inv_lam=f(1.0 / stepper.Lam), inv_root_lam=f(1.0 / np.sqrt(stepper.Lam)))
+        distance = tr.x0[:, None] - tr.x0[None, :]
+        if coupling.correction:
+            difference[0] = periodic_hermite(distance, kernel.params[2], *kernel.residual, kernel.params[3])
+        coefficients = kernel.params[0] ** 2 / (2 * stepper.Lam)  # sin a sin b = (cos(a - b) - cos(a + b)) / 2
+        k = np.arange(1, stepper.Lam.size + 1) * np.pi / kernel.params[1]
+        for d in range(3):  # d^d/ds^d cos(k s) = k^d cos(k s + d pi / 2)
+            difference[1 + d] = np.cos(distance[..., None] * k + d * np.pi / 2) @ (coefficients * k**d)
+        spacing, flexibility = gram_table(kernel.params[1], coefficients)
+    else:
+        rail = np.empty((2 * kernel.nodes.size, stepper.Lam.size))  # rows w_0, theta_0, w_1, ...
+        rail[0::2], rail[1::2] = kernel.values, kernel.slopes
+        spacing, flexibility = 0.0, (rail / stepper.Lam) @ rail.T
+    track = Track(kind=kernel.kind, params=f(np.append(kernel.params, spacing)), nodes=kernel.nodes,
+                  values=kernel.values, slopes=kernel.slopes, residual=kernel.residual, difference=f(difference),
+                  D=f(stepper.D), Lam=f(stepper.Lam), inv_lam=f(1.0 / stepper.Lam), flexibility=f(flexibility))
     step = Step(float(V), float(coupling.convective), *map(float, nm.coefficients), float(nm.dt), float(nm.gamma),
                 float(coupling.correction), float(symmetric))
     return vehicle, track, step
@@ -216,9 +231,9 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
 
 def work(N: int, W: int) -> Work:
     arrays = {name: np.zeros((N, W)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi")}
-    return Work(**arrays, scaled=np.zeros((W, N)), columns=np.zeros((4, W, N)), R=np.zeros((W, W)),
-                system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64), element=np.full(W, -1),
-                basis=np.zeros((W, 8)), scratch=np.zeros((6, W)), gram=np.zeros((2, W, W)))
+    return Work(**arrays, columns=np.zeros((4, W, N)), R=np.zeros((W, W)), system=np.zeros((W, W)),
+                pivots=np.zeros(W, dtype=np.int64), element=np.full(W, -1), basis=np.zeros((W, 12)),
+                scratch=np.zeros((6, W)), gram=np.zeros((3, W, W)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -345,31 +360,6 @@ def _scaled_transpose(A, r, out):
     for i in range(n):
         for j in range(m - m % 4 if i < n - n % 4 else 0, m):
             out[j, i] = A[i, j] * r[i]
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _gram(S, G):
-    """G = S S^T for S (W, N), by 2 x 2 blocks of the upper triangle (half the products of np.dot, and at these
-    sizes, W up to some tens, about half its time: BLAS spends the rest copying its operands into blocks)."""
-    W, N = S.shape
-    for i in range(0, W - 1, 2):
-        for j in range(i, W - 1, 2):
-            t00, t01, t10, t11 = 0.0, 0.0, 0.0, 0.0
-            for n in range(N):
-                a0, a1, b0, b1 = S[i, n], S[i + 1, n], S[j, n], S[j + 1, n]
-                t00 += a0 * b0
-                t01 += a0 * b1
-                t10 += a1 * b0
-                t11 += a1 * b1
-            G[i, j], G[j, i], G[i, j + 1], G[j + 1, i] = t00, t00, t01, t01
-            G[i + 1, j], G[j, i + 1], G[i + 1, j + 1], G[j + 1, i + 1] = t10, t10, t11, t11
-    if W % 2:
-        i = W - 1
-        for j in range(W):
-            t = 0.0
-            for n in range(N):
-                t += S[i, n] * S[j, n]
-            G[i, j], G[j, i] = t, t
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -600,6 +590,7 @@ def _shapes(x, trk, derivatives, third, wk):
         element[w] = e
         b = basis[w]
         b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7] = h00, h10 * h, h01, h11 * h, d00, d10, d01, d11
+        b[8], b[9], b[10], b[11] = e00, e10, e01, e11
         for n in range(N):
             a0, b0, a1, b1 = values[e, n], slopes[e, n], values[e + 1, n], slopes[e + 1, n]
             c0[w, n] = h00 * a0 + h10 * h * b0 + h01 * a1 + h11 * h * b1
@@ -668,7 +659,7 @@ def _residual(x, trk, wk):
                     t = u - k
                     t2 = t * t
                     t3 = t2 * t
-                    value = difference[i, j] - ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
+                    value = difference[0, i, j] - ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
                                                     + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
                 R[i, j] = value
                 R[j, i] = value
@@ -684,20 +675,89 @@ def _residual(x, trk, wk):
 # --- the compatibility step ----------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _quintic(table, u, h, top):
+    """The node k of the table at u >= 0 (the last interval closed) and the weights of its quintic Hermite
+    interpolant there: T^(d)(u) = w0 T^(d)_k + w1 T^(d+1)_k + w2 T^(d+2)_k + w3 T^(d)_k+1 + w4 T^(d+1)_k+1
+    + w5 T^(d+2)_k+1 (the h-powers of the slopes and curvatures in the weights)."""
+    v = u / h
+    k = min(int(v), top)
+    t = v - k
+    t2 = t * t
+    t3 = t2 * t
+    t4 = t3 * t
+    t5 = t4 * t
+    return (k, 1.0 - 10 * t3 + 15 * t4 - 6 * t5, h * (t - 6 * t3 + 8 * t4 - 3 * t5),
+            h * h * 0.5 * (t2 - 3 * t3 + 3 * t4 - t5), 10 * t3 - 15 * t4 + 6 * t5, h * (-4 * t3 + 7 * t4 - 3 * t5),
+            h * h * 0.5 * (t3 - 2 * t4 + t5))
+
+
+@numba.njit(cache=True, fastmath=_FAST, inline="always")
+def _blend(table, k, d, w0, w1, w2, w3, w4, w5):
+    """T^(d) at the point whose node and weights _quintic gave."""
+    return (w0 * table[k, d] + w1 * table[k, d + 1] + w2 * table[k, d + 2] + w3 * table[k + 1, d]
+            + w4 * table[k + 1, d + 1] + w5 * table[k + 1, d + 2])
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _grams(x, trk, wk, derivatives):
+    """The Gram matrices G_k[i, j] = sum_n Phi_n^(k)(x_i) Phi_n(x_j) / Lambda_n at the wheels x, k = 0 (and 1, 2
+    with ``derivatives``), in O(W^2), not the O(W^2 N) of the sums; zero for a wheel off the section. Beam:
+    with T_G the even table of trk.flexibility (runtime.tracks.beam.gram_table), G_k = T_G^(k)(x_i - x_j) -
+    T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read from the table. Hermite track: G_k = h_i^(k)T F h_j,
+    F the rail DOFs' flexibility and h_w^(k) the k-th x-derivative of wheel w's Hermite basis."""
+    G0, G1, G2 = wk.gram[0], wk.gram[1], wk.gram[2]
+    W, table = x.size, trk.flexibility
+    if trk.kind == SINE:
+        length, h, top, difference = trk.params[1], trk.params[4], table.shape[0] - 2, trk.difference
+        D0, D1, D2 = difference[1], difference[2], difference[3]
+        for i in range(W):
+            for j in range(i, W):
+                if not (0.0 <= x[i] <= length and 0.0 <= x[j] <= length):
+                    G0[i, j], G0[j, i], G1[i, j], G1[j, i], G2[i, j], G2[j, i] = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+                    continue
+                k, w0, w1, w2, w3, w4, w5 = _quintic(table, x[i] + x[j], h, top)
+                g = D0[i, j] - _blend(table, k, 0, w0, w1, w2, w3, w4, w5)
+                G0[i, j], G0[j, i] = g, g
+                if derivatives:
+                    plus = _blend(table, k, 1, w0, w1, w2, w3, w4, w5)
+                    G1[i, j], G1[j, i] = D1[i, j] - plus, D1[j, i] - plus
+                    g = D2[i, j] - _blend(table, k, 2, w0, w1, w2, w3, w4, w5)
+                    G2[i, j], G2[j, i] = g, g
+        return
+    element, basis = wk.element, wk.basis
+    for i in range(W):
+        for j in range(W):
+            if element[i] < 0 or element[j] < 0:
+                G0[i, j], G1[i, j], G2[i, j] = 0.0, 0.0, 0.0
+                continue
+            p, q = 2 * element[i], 2 * element[j]
+            g0, g1, g2 = 0.0, 0.0, 0.0
+            for a in range(4):
+                f = 0.0  # (F h_j)_a
+                for b in range(4):
+                    f += table[p + a, q + b] * basis[j, b]
+                g0 += basis[i, a] * f
+                g1 += basis[i, 4 + a] * f
+                g2 += basis[i, 8 + a] * f
+            G0[i, j] = g0
+            if derivatives:
+                G1[i, j], G2[i, j] = g1, g2
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _at_positions(x, trk, s, wk, derivatives, third):
     """The track at the wheel positions x: the shapes (their x-derivatives with ``derivatives``, the third
-    with ``third``), the residual R, Lambda^-1 Phi and G0 = Phi^T Lambda^-1 Phi = S S^T, S = (Lambda^-1/2 Phi)^T
-    (``wk.scaled``, wheel-major so that _gram's sums run over contiguous modes)."""
+    with ``third``), the residual R, Lambda^-1 Phi and the Gram matrices (_grams; G1, G2 with
+    ``derivatives``)."""
     _shapes(x, trk, derivatives, third, wk)
     if s.correction:
         _residual(x, trk, wk)
-    Phi, LPhi, scaled, inv_lam, inv_root_lam = wk.Phi, wk.LPhi, wk.scaled, trk.inv_lam, trk.inv_root_lam
+    Phi, LPhi, inv_lam = wk.Phi, wk.LPhi, trk.inv_lam
     N, W = Phi.shape
     for n in range(N):
         for w in range(W):
             LPhi[n, w] = Phi[n, w] * inv_lam[n]
-    _scaled_transpose(Phi, inv_root_lam, scaled)
-    _gram(scaled, wk.gram[0])
+    _grams(x, trk, wk, derivatives)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -710,7 +770,7 @@ def _operator(x, veh, trk, s, wk, third):
     full = s.e != 0.0
     _at_positions(x, trk, s, wk, full, third)
     W = x.size
-    system, wheels, G0, G1 = wk.system, veh.wheels, wk.gram[0], wk.gram[1]
+    system, wheels, G0, G1, G2 = wk.system, veh.wheels, wk.gram[0], wk.gram[1], wk.gram[2]
     if s.symmetric:
         for i in range(W):
             for j in range(W):
@@ -722,9 +782,8 @@ def _operator(x, veh, trk, s, wk, third):
             system[i, j] = 1.0 if i == j else 0.0
     _block_matmul_add(veh.X, G0, system, wheels)
     if full:
-        np.dot(wk.dPhi.T, wk.LPhi, G1)
         _block_matmul_add(veh.X2, G1, system, wheels)
-        G2, m = np.dot(wk.ddPhi.T, wk.LPhi), veh.m
+        m = veh.m
         for i in range(W):
             f = s.V * s.V * m[i]
             for j in range(W):

@@ -469,3 +469,27 @@ def test_a_plain_simulate_imports_neither_dask_distributed_nor_matplotlib(tmp_pa
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize("length, modes", [(60.0, 30), (400.0, 400)])
+def test_gram_matrices_from_the_table_equal_the_modal_sums(length, modes):
+    """The compiled step reads G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi at the wheels from a table (O(W^2) a step);
+    they equal the sums over the modes to 1e-10 of their largest entries, wheels off the section (zero) and at
+    its ends included."""
+    from runtime import compiled
+    from runtime.simulation import build
+
+    sc = scenario.load(base(train={"vehicles": ["china_star_power_car", "double_deck_coach"]},
+                            track={"length": length, "modes": modes}))
+    coupling, newmark = build(sc)
+    stepper = compiled.CompiledStepper(coupling, newmark)
+    wk, x0 = compiled.work(coupling.N, coupling.W), stepper.vehicle.x0
+    errors, scales = np.zeros(3), np.zeros(3)
+    for shift in np.concatenate([np.linspace(-40.0, length + 10.0, 23), -x0, length - x0]):
+        x = x0 + shift  # the wheels move together (the difference terms are constants of the run)
+        compiled._at_positions(x, stepper.track, stepper.step_constants, wk, True, False)
+        for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
+            exact = shapes.T @ wk.LPhi
+            errors[k] = max(errors[k], np.abs(wk.gram[k] - exact).max())
+            scales[k] = max(scales[k], np.abs(exact).max())
+    assert np.all(errors <= 1e-10 * scales), errors / scales

@@ -485,3 +485,23 @@ def test_the_mode_cache_serves_only_the_track_it_was_solved_for(cache):
     with pytest.warns(UserWarning, match=r"holds omega of shape \(6,\), not \(12,\)"):
         assert np.array_equal(build(table(modes=12)).omega, truth)
     assert np.array_equal(build(table(modes=6)).omega, omega_few)  # its own file still serves it
+
+
+def test_gram_matrices_from_the_rail_flexibility_equal_the_modal_sums(tmp_path, monkeypatch):
+    """On a Hermite track the compiled step reads G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi at the wheels as
+    h_i^(k)T F h_j from the rail DOFs' flexibility F (O(W^2) a step): equal to the sums over the modes to
+    1e-12 of their largest entries, wheels off the section (zero), at its ends and on a node included."""
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    from runtime import compiled, scenario
+    from runtime.simulation import build
+
+    sc = scenario.load({"train": {"vehicles": ["double_deck_coach"], "speed_kmh": 200.0, "start": 3.0},
+                        "track": SMALL_FE, "solver": {"dt": 5e-4, "duration": 0.15}})
+    coupling, newmark = build(sc)
+    stepper = compiled.CompiledStepper(coupling, newmark)
+    x = np.concatenate([[-1.0, 0.0, 1e-3, 10.0, 29.999, 30.0, 31.0], np.random.default_rng(0).uniform(0.0, 30.0, 9)])
+    wk = compiled.work(coupling.N, x.size)
+    compiled._at_positions(x, stepper.track, stepper.step_constants, wk, True, False)
+    for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
+        exact = shapes.T @ wk.LPhi
+        assert np.abs(wk.gram[k] - exact).max() < 1e-12 * np.abs(exact).max(), k

@@ -165,6 +165,30 @@ def residual_table(L, EI, k, N: int):
     return s[1], values, slopes
 
 
+GRAM_SPACING = 0.1  # k_N h of gram_table: its quintic interpolation errs by (k h)^6 / 46080 of a mode, 2e-11
+
+
+def gram_table(L: float, coefficients: np.ndarray) -> tuple[float, np.ndarray]:
+    """(h, table) of T(s) = sum_n c_n cos(k_n s), k_n = n pi / L, n = 1..N (``coefficients`` c_n), on the nodes
+    s_j = j h, 0 <= s_j <= 2L: table[j, d] = d^d T / ds^d (s_j), d = 0..4, summed by FFT. Read by quintic
+    Hermite interpolation of T^(d) from columns d..d+2 (runtime.compiled._grams), with k_N h <= GRAM_SPACING.
+    The compiled step's Gram matrices of the beam, sum_n Phi_n^(d)(x_i) Phi_n(x_j) / Lambda_n, are
+    T^(d)(x_i - x_j) - T^(d)(x_i + x_j) with c_n = 1 / (m L Lambda_n)."""
+    import scipy.fft
+
+    N = len(coefficients)
+    M = scipy.fft.next_fast_len(int(math.ceil(2 * N * math.pi / GRAM_SPACING)))  # 2L k_N / (k_N h) intervals
+    k = np.arange(1, N + 1) * math.pi / L
+    table = np.empty((M + 1, 5))
+    for d in range(5):  # d^d/ds^d cos(k s) = k^d cos(k s + d pi / 2): the real or imaginary part of the sum
+        a = np.zeros(M, dtype=complex)
+        a[1:N + 1] = coefficients * k**d
+        z = np.fft.ifft(a) * M  # sum_n a_n exp(2 pi i n j / M), k_n s_j = 2 pi n j / M
+        column = (z.real, -z.imag, -z.real, z.imag, z.real)[d]
+        table[:M, d], table[M, d] = column, column[0]  # s = 2L is s = 0 again
+    return 2 * L / M, table
+
+
 def periodic_hermite(s, h, values, slopes, period) -> np.ndarray:
     """An even, ``period``-periodic function tabulated on [0, period] with its slope, at s (cubic Hermite)."""
     s = np.abs(np.asarray(s, dtype=float)) % period
