@@ -57,6 +57,16 @@ def steps() -> list[str]:
     ballasted = simulate_steps.ballasted_against_fe(4000)
     lines.append(f"Ballasted track's step: {us(ballasted['ballasted'])} against {us(ballasted['fe'])} for the FE "
                  f"track ({ballasted['ballasted'] / ballasted['fe']:.2f} x).")
+    grown = simulate_steps.scaling(4000)
+    modes, wheels = grown["modes"], grown["wheels"]
+    lines += ["", "| modes N (32 wheels) | " + " | ".join(str(n) for n in modes) + " |", "|---" * (len(modes) + 1) + "|",
+              "| us per step | " + " | ".join(f"{t * 1e6:.1f}" for t in modes.values()) + " |",
+              "| per mode, relative to 100 modes | " + " | ".join(f"{t / n / (modes[100] / 100):.2f}"
+                                                            for n, t in modes.items()) + " |",
+              "", "| wheels W (200 modes) | " + " | ".join(str(w) for w in wheels) + " |", "|---" * (len(wheels) + 1) + "|",
+              "| us per step | " + " | ".join(f"{t * 1e6:.1f}" for t in wheels.values()) + " |",
+              "| per (W N + W^2), relative to 8 wheels | " + " | ".join(
+                  f"{t / (w * 200 + w * w) / (wheels[8] / (8 * 200 + 64)):.2f}" for w, t in wheels.items()) + " |"]
     return lines
 
 

@@ -937,70 +937,107 @@ def _step(x, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar):
-    """The transpose of _solve: (f_bar, bA_bar, bd_bar) = S^-T [q_bar; A_bar; d_bar], and w_bar =
-    Phi^T bA_bar + R bd_bar (the adjoint of the wheel-force slot). _solve's lines in reverse order."""
-    nq, W = q_bar.size, d_bar.size
+    """The transpose of _solve for K adjoints at once, one a row: (f_bar, bA_bar, bd_bar) = S^-T [q_bar; A_bar;
+    d_bar], and w_bar = Phi^T bA_bar + R bd_bar (the adjoint of the wheel-force slot); q_bar, f_bar (K, nq),
+    A_bar, bA_bar (K, N), d_bar, w_bar, bd_bar (K, W). _solve's lines in reverse order, the products with the
+    shapes as products of the K rows with them (_times, _times_T), the adjoints that meet the same shape summed
+    first:
+
+        c_bar = A_bar + Phi (Z^T q_bar - X^T P_bar) + Phi' (e V Zc^T q_bar - X2^T P_bar) - Phi'' (V^2 m P_bar)
+
+    (in the symmetric form Phi (Z^T q_bar - P_bar)), P_bar the adjoint of the wheel forces from M_z^T."""
+    K, W = q_bar.shape[0], d_bar.shape[1]
     full = s.e != 0.0
-    t_w, t_q = np.empty(W), np.empty(nq)
-    at_bar = np.empty(W)  # q = y + Z (Phi^T c + G0 P) + Zk d + e V Zc (Phi'^T c + G1 P)
-    _block_dot(veh.Z, q_bar, at_bar, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
-    c_bar = A_bar + np.dot(wk.Phi, at_bar)
-    force_bar = np.dot(at_bar, wk.gram[0]) + np.dot(A_bar, wk.LPhi)  # A = c + Lambda^-1 Phi P
-    bd_bar[:] = 0.0
-    if s.correction:  # d = R P + b_d
-        _block_dot(veh.Zk, q_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
-        bd_bar[:] = d_bar + t_w
-        force_bar += np.dot(wk.R, bd_bar)
-    if full:
-        _block_dot(veh.Zc, q_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
-        at1_bar = s.e * s.V * t_w
-        c_bar += np.dot(wk.dPhi, at1_bar)
-        force_bar += np.dot(at1_bar, wk.gram[1])
-    if s.symmetric:  # H P = X^-1 P_k - Phi^T c
-        forward(wk.system, force_bar, force_bar)
-        backward(wk.system, force_bar, force_bar)
-        Pk_bar = np.empty(W)
-        _block_dot(veh.Xinv, force_bar, Pk_bar, veh.wheels, veh.wheels, AS_IS, 1.0, 0.0)
-        c_bar -= np.dot(wk.Phi, force_bar)
-    else:  # M_z P = P_k - (X Phi^T c + ... + Xd b_d)
-        _lu_solve_transposed(wk.system, wk.pivots, force_bar)
-        Pk_bar = force_bar.copy()
-        c_bar -= np.dot(wk.Phi, np.dot(veh.X.T, force_bar))
-    if full:
-        c_bar -= np.dot(wk.dPhi, np.dot(veh.X2.T, force_bar)) + np.dot(wk.ddPhi, s.V * s.V * veh.m * force_bar)
+    dofs, wheels = veh.dofs, veh.wheels
+    at_bar, at1_bar, force_bar, t_w = np.empty((K, W)), np.empty((K, W)), np.empty((K, W)), np.empty((K, W))
+    # q = y + Z (Phi^T c + G0 P) + Zk d + e V Zc (Phi'^T c + G1 P),  A = c + Lambda^-1 Phi P,  d = R P + b_d
+    _rows_dot(veh.Z, q_bar, dofs, wheels, TRANSPOSED, at_bar, 1.0, 0.0)
+    _times(A_bar, wk.LPhi, force_bar, 1.0, 0.0)
+    _times(at_bar, wk.gram[0], force_bar, 1.0, 1.0)
     if s.correction:
-        bd_bar -= np.dot(veh.Xd.T, force_bar)
-    bA_bar[:] = c_bar * trk.inv_lam  # c = Lambda^-1 b_A
-    w_bar[:] = Pk_bar  # P_k = w + Gq^T y
-    y_bar = q_bar.copy()
-    _block_dot(veh.Gq, Pk_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-    y_bar += t_q
-    _block_dot(veh.Sinv, y_bar, f_bar, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)  # y = S_qq^-1 f_q (S_qq symmetric)
+        _rows_dot(veh.Zk, q_bar, dofs, wheels, TRANSPOSED, bd_bar, 1.0, 0.0)
+        for k in range(K):
+            for j in range(W):
+                bd_bar[k, j] += d_bar[k, j]
+        _times(bd_bar, wk.R, force_bar, 1.0, 1.0)  # R symmetric
+    else:
+        bd_bar[:] = 0.0
+    if full:
+        _rows_dot(veh.Zc, q_bar, dofs, wheels, TRANSPOSED, at1_bar, s.e * s.V, 0.0)
+        _times(at1_bar, wk.gram[1], force_bar, 1.0, 1.0)
+    if s.symmetric:  # H P = X^-1 P_k - Phi^T c
+        for k in range(K):
+            forward(wk.system, force_bar[k], force_bar[k])
+            backward(wk.system, force_bar[k], force_bar[k])
+        _rows_dot(veh.Xinv, force_bar, wheels, wheels, AS_IS, w_bar, 1.0, 0.0)  # P_k_bar
+        for k in range(K):
+            for j in range(W):
+                at_bar[k, j] -= force_bar[k, j]
+    else:  # M_z P = P_k - (X Phi^T c + X2 Phi'^T c + V^2 m Phi''^T c + Xd b_d)
+        for k in range(K):
+            _lu_solve_transposed(wk.system, wk.pivots, force_bar[k])
+            for j in range(W):
+                w_bar[k, j] = force_bar[k, j]  # P_k_bar
+        _rows_dot(veh.X, force_bar, wheels, wheels, TRANSPOSED, at_bar, -1.0, 1.0)
+    for k in range(K):
+        for n in range(A_bar.shape[1]):
+            bA_bar[k, n] = A_bar[k, n]  # c_bar, made Lambda^-1 c_bar below
+    _times_T(at_bar, wk.Phi, bA_bar, 1.0, 1.0)
+    if full:
+        _rows_dot(veh.X2, force_bar, wheels, wheels, TRANSPOSED, at1_bar, -1.0, 1.0)
+        _times_T(at1_bar, wk.dPhi, bA_bar, 1.0, 1.0)
+        for k in range(K):
+            for j in range(W):
+                t_w[k, j] = -s.V * s.V * veh.m[j] * force_bar[k, j]
+        _times_T(t_w, wk.ddPhi, bA_bar, 1.0, 1.0)
+    if s.correction:
+        _rows_dot(veh.Xd, force_bar, wheels, wheels, TRANSPOSED, bd_bar, -1.0, 1.0)
+    inv_lam = trk.inv_lam
+    for k in range(K):  # c = Lambda^-1 b_A
+        for n in range(inv_lam.size):
+            bA_bar[k, n] *= inv_lam[n]
+    y_bar = q_bar.copy()  # P_k = w + Gq^T y, y = S_qq^-1 f_q (S_qq symmetric)
+    _rows_dot(veh.Gq, w_bar, dofs, wheels, AS_IS, y_bar, 1.0, 1.0)
+    _rows_dot(veh.Sinv, y_bar, dofs, dofs, AS_IS, f_bar, 1.0, 0.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, u_bar, v_bar, a_bar):
-    """The transpose of _rhs, added to (u_bar, v_bar, a_bar) (q and A entries)."""
-    N = bA_bar.size
-    mu_q, cu_q, t_w = np.empty(nq), np.empty(nq), np.empty(w_bar.size)
-    _block_dot(veh.M, f_bar, mu_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
-    _block_dot(veh.C, f_bar, cu_q, veh.dofs, veh.dofs, AS_IS, 1.0, 0.0)
-    t_q = np.empty(nq)
-    _block_dot(veh.Cc, w_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-    cu_q -= t_q
-    _block_dot(veh.Cc, f_bar, t_w, veh.dofs, veh.wheels, TRANSPOSED, 1.0, 0.0)
-    mu_A = bA_bar + np.dot(wk.Phi, veh.m * w_bar)
-    cu_A = trk.D * bA_bar + np.dot(wk.Phi, veh.c1 * w_bar - t_w)
+def _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, lam):
+    """The transpose of _rhs for K adjoints (rows of f_bar (K, nq), w_bar (K, W), bA_bar (K, N)), added to the
+    q and A entries of lam[k] = (u_bar, v_bar, a_bar) (K, 3, size):
+
+        mu_q = M f_bar,  cu_q = C f_bar - Cc w_bar,  mu_A = bA_bar + Phi (m w_bar),
+        cu_A = D bA_bar + Phi (c1 w_bar - Cc^T f_bar) + 2 V Phi' (m w_bar) (the full formulation)"""
+    K, N, W = f_bar.shape[0], bA_bar.shape[1], w_bar.shape[1]
+    dofs, wheels, m, c1, D = veh.dofs, veh.wheels, veh.m, veh.c1, trk.D
+    mu_q, cu_q = np.empty((K, nq)), np.empty((K, nq))
+    _rows_dot(veh.M, f_bar, dofs, dofs, AS_IS, mu_q, 1.0, 0.0)
+    _rows_dot(veh.C, f_bar, dofs, dofs, AS_IS, cu_q, 1.0, 0.0)
+    _rows_dot(veh.Cc, w_bar, dofs, wheels, AS_IS, cu_q, -1.0, 1.0)
+    t_w, m_w = np.empty((K, W)), np.empty((K, W))
+    _rows_dot(veh.Cc, f_bar, dofs, wheels, TRANSPOSED, t_w, -1.0, 0.0)
+    for k in range(K):
+        for j in range(W):
+            m_w[k, j] = m[j] * w_bar[k, j]
+            t_w[k, j] += c1[j] * w_bar[k, j]
+    mu_A, cu_A = bA_bar.copy(), np.empty((K, N))
+    _times_T(m_w, wk.Phi, mu_A, 1.0, 1.0)
+    for k in range(K):
+        for n in range(N):
+            cu_A[k, n] = D[n] * bA_bar[k, n]
+    _times_T(t_w, wk.Phi, cu_A, 1.0, 1.0)
     if s.e != 0.0:
-        cu_A += np.dot(wk.dPhi, 2.0 * s.V * veh.m * w_bar)
-    for k in range(nq):
-        u_bar[k] += s.a0 * mu_q[k] + s.a1 * cu_q[k]
-        v_bar[k] += s.a2 * mu_q[k] + s.a4 * cu_q[k]
-        a_bar[k] += s.a3 * mu_q[k] + s.a5 * cu_q[k]
-    for n in range(N):
-        u_bar[nq + n] += s.a0 * mu_A[n] + s.a1 * cu_A[n]
-        v_bar[nq + n] += s.a2 * mu_A[n] + s.a4 * cu_A[n]
-        a_bar[nq + n] += s.a3 * mu_A[n] + s.a5 * cu_A[n]
+        _times_T(m_w, wk.dPhi, cu_A, 2.0 * s.V, 1.0)
+    for b in range(K):
+        u_bar, v_bar, a_bar = lam[b, 0], lam[b, 1], lam[b, 2]
+        for k in range(nq):
+            u_bar[k] += s.a0 * mu_q[b, k] + s.a1 * cu_q[b, k]
+            v_bar[k] += s.a2 * mu_q[b, k] + s.a4 * cu_q[b, k]
+            a_bar[k] += s.a3 * mu_q[b, k] + s.a5 * cu_q[b, k]
+        for n in range(N):
+            u_bar[nq + n] += s.a0 * mu_A[b, n] + s.a1 * cu_A[b, n]
+            v_bar[nq + n] += s.a2 * mu_A[b, n] + s.a4 * cu_A[b, n]
+            a_bar[nq + n] += s.a3 * mu_A[b, n] + s.a5 * cu_A[b, n]
 
 
 @numba.njit(cache=True, fastmath=_FAST)

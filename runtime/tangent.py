@@ -588,7 +588,9 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
     loads = np.empty((Pn, nq + 2 * W + N))
     y = np.empty(carbody.size + W + probes.x.size)
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
-    f_bar, w_bar, bA_bar, bd_bar = np.empty(nq), np.empty(W), np.empty(N), np.empty(W)
+    K = lam.shape[0]  # the entries' adjoints together: the transposed solve takes them as rows
+    q_bar, A_bar, d_bar = np.empty((K, nq)), np.empty((K, N)), np.empty((K, W))
+    f_bar, w_bar, bA_bar, bd_bar = np.empty((K, nq)), np.empty((K, W)), np.empty((K, N)), np.empty((K, W))
     new_bar = np.empty(size)
     for i in range(times.size - 1, 0, -1):
         t = times[i]
@@ -596,19 +598,21 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
         _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
-        for k in range(lam.shape[0]):
+        for k in range(K):
             ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
             if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
                 P_bar = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq,
                                   P, loads, nq, R_p, S_p, ub, ab, grad[k])
                 _wheels_T(veh, s, wk, nq, P_bar, ub, vb, ab)
             _newmark_T(ub, vb, ab, n_dyn, s, new_bar)
-            _solve_T(veh, trk, s, wk, new_bar[:nq], new_bar[nq:n_dyn], new_bar[n_dyn:], f_bar, w_bar, bA_bar, bd_bar)
+            q_bar[k], A_bar[k], d_bar[k] = new_bar[:nq], new_bar[nq:n_dyn], new_bar[n_dyn:]
+        _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
+        for k in range(K):
             for j in range(Pn):
                 L = loads[j]
-                grad[k, j] += (np.dot(f_bar, L[:nq]) + np.dot(w_bar, L[nq:nq + W])
-                               + np.dot(bA_bar, L[nq + W:nq + W + N]) + np.dot(bd_bar, L[nq + W + N:]))
-            _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, ub, vb, ab)
+                grad[k, j] += (np.dot(f_bar[k], L[:nq]) + np.dot(w_bar[k], L[nq:nq + W])
+                               + np.dot(bA_bar[k], L[nq + W:nq + W + N]) + np.dot(bd_bar[k], L[nq + W + N:]))
+        _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, lam)
 
 
 # --- Hertz contact ---------------------------------------------------------------------------------

@@ -183,23 +183,25 @@ def test_the_transposed_pieces_of_the_step_are_the_transposes(formulation, corre
     q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
     compiled._solve(veh, trk, s, wk, *(x[None] for x in (f_q, w, b_A, b_d)), q, A, d, np.empty((1, W)))
     q, A, d = q[0], A[0], d[0]
-    lq, lA, ld = rng.normal(size=nq), rng.normal(size=N), rng.normal(size=W)
-    f_bar, w_bar, bA_bar, bd_bar = np.empty(nq), np.empty(W), np.empty(N), np.empty(W)
-    compiled._solve_T(veh, trk, s, wk, lq, lA, ld, f_bar, w_bar, bA_bar, bd_bar)
-    forward = q @ lq + A @ lA + (d @ ld if correction else 0.0)
-    backward = f_q @ f_bar + w @ w_bar + b_A @ bA_bar + b_d @ bd_bar
-    assert abs(forward - backward) <= 1e-11 * abs(forward)
+    for K in (1, 5):  # adjoints as rows: one, and several (matrix products)
+        lq, lA, ld = rng.normal(size=(K, nq)), rng.normal(size=(K, N)), rng.normal(size=(K, W))
+        f_bar, w_bar, bA_bar, bd_bar = np.empty((K, nq)), np.empty((K, W)), np.empty((K, N)), np.empty((K, W))
+        compiled._solve_T(veh, trk, s, wk, lq, lA, ld, f_bar, w_bar, bA_bar, bd_bar)
+        forward = lq @ q + lA @ A + (ld @ d if correction else 0.0)
+        backward = f_bar @ f_q + w_bar @ w + bA_bar @ b_A + bd_bar @ b_d
+        assert np.all(np.abs(forward - backward) <= 1e-11 * np.abs(forward))
     u, v, a = (rng.normal(size=c.size) for _ in range(3))
     f_q, w, b_A = f_q[None], w[None], b_A[None]
     compiled._rhs(veh, trk, s, wk, u[None], v[None], a[None], nq, f_q, w, b_A)
     f_q, w, b_A = f_q[0], w[0], b_A[0]
-    mq, mw, mA = rng.normal(size=nq), rng.normal(size=W), rng.normal(size=N)
-    ub, vb, ab = np.zeros(c.size), np.zeros(c.size), np.zeros(c.size)
-    compiled._rhs_T(veh, trk, s, wk, mq, mw, mA, nq, ub, vb, ab)
-    dynamic = slice(0, nq + N)
-    forward = f_q @ mq + w @ mw + b_A @ mA
-    backward = u[dynamic] @ ub[dynamic] + v[dynamic] @ vb[dynamic] + a[dynamic] @ ab[dynamic]
-    assert abs(forward - backward) <= 1e-11 * abs(forward)
+    for K in (1, 5):
+        mq, mw, mA = rng.normal(size=(K, nq)), rng.normal(size=(K, W)), rng.normal(size=(K, N))
+        lam = np.zeros((K, 3, c.size))
+        compiled._rhs_T(veh, trk, s, wk, mq, mw, mA, nq, lam)
+        dynamic = slice(0, nq + N)
+        forward = mq @ f_q + mw @ w + mA @ b_A
+        backward = lam[:, 0, dynamic] @ u[dynamic] + lam[:, 1, dynamic] @ v[dynamic] + lam[:, 2, dynamic] @ a[dynamic]
+        assert np.all(np.abs(forward - backward) <= 1e-11 * np.abs(forward))
 
 
 @pytest.mark.parametrize("formulation, correction", [("full", True), ("paper", True), ("full", False)])
