@@ -83,6 +83,30 @@ def prepared(stepper_class, sc):
     return stepper, u, v, a
 
 
+def step_count(coupling) -> dict:
+    """The work of one default step on the beam (full formulation, static correction) by term, counted from
+    runtime/compiled.py's loops: flops (a multiply-add is 2) and the bytes moved over the (N, W) arrays of the
+    shapes (each pass reads or writes N W doubles); the vehicle terms by its blocks (car k: n_k DOFs, w_k wheels)."""
+    N, W = coupling.N, coupling.W
+    dofs, wheels = np.diff(compiled_offsets(coupling.train.dofs)), np.diff(compiled_offsets(coupling.train.wheels))
+    pairs = W * (W + 1) // 2
+    n2, nw, w2 = int((dofs**2).sum()), int((dofs * wheels).sum()), int((wheels**2).sum())
+    flops = {"shapes Phi, Phi', Phi'' (sine recurrence)": 8 * N * W, "Lambda^-1 Phi": N * W,
+             "residual R (table, W(W+1)/2 pairs)": 25 * pairs, "Gram matrices G0, G1, G2 (table)": 56 * pairs,
+             "W x W system (X G0, X2 G1, Xd R by blocks)": 2 * 3 * w2 * W + 2 * W * W,
+             "LU of the W x W system": 2 * W**3 // 3, "products with the shapes (7 of N W)": 7 * 2 * N * W,
+             "LU solve, G0^T P, G1^T P": 6 * W * W,
+             "vehicle blocks (M, C, S^-1; Cc, Gq, Z..; X..), Newmark": 2 * (3 * n2 + 6 * nw + 3 * w2) + 10 * (coupling.nq + N)}
+    passes = {"shapes written": 3, "Lambda^-1 Phi read, written": 2, "products read": 7}
+    return {"flops": flops, "bytes": 8 * N * W * sum(passes.values()), "passes": passes}
+
+
+def compiled_offsets(names):
+    from runtime.compiled import _offsets
+
+    return _offsets(names)
+
+
 def measure(track: str, steps: int) -> dict:
     """Seconds per step of the dense baseline, the NumPy and the compiled structured steps (default
     configuration), of the compiled step in each (formulation, static correction) and with Hertz contact; and
@@ -106,7 +130,7 @@ def measure(track: str, steps: int) -> dict:
     methods["compiled"] = compiled[("full", True)]
     scale = np.abs(finals["dense baseline"]).max()
     return {"dt": sc.dt, "vehicles": len(sc.modules), "nq": coupling.nq, "modes": coupling.N, "wheels": coupling.W,
-            "methods": methods, "compiled": compiled, "hertz": hertz,
+            "count": step_count(coupling), "methods": methods, "compiled": compiled, "hertz": hertz,
             "difference": float(np.abs(finals["compiled"] - finals["dense baseline"]).max() / scale)}
 
 
@@ -229,6 +253,12 @@ def main():
         print(f"  {name:18s} {t * 1e6:9.1f} us/step  speed-up {methods['dense baseline'] / t:7.1f}x  "
               f"real-time factor {r['dt'] / t:6.2f}")
     print(f"  compiled against the baseline after {args.steps} steps: max relative difference {r['difference']:.1e}")
+    count = r["count"]
+    total = sum(count["flops"].values())
+    print(f"work of the default step ({args.track} counted as the beam's): {total / 1e3:.0f} kflop, "
+          f"{count['bytes'] / 2**10:.0f} KiB over the (N, W) arrays; achieved {total / methods['compiled'] / 1e9:.1f} GFlop/s")
+    for term, flops in count["flops"].items():
+        print(f"  {term:45s} {flops / 1e3:6.1f} kflop")
     base = compiled[("paper", False)]
     print("compiled step by configuration:")
     for (formulation, correction), t in compiled.items():
