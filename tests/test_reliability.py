@@ -232,8 +232,9 @@ def test_a_failing_summary_leaves_no_output(tmp_path, monkeypatch):
 
 def test_a_killed_run_leaves_a_temporary_file_that_the_next_run_removes(tmp_path):
     path = tmp_path / "long.toml"
-    path.write_text(EXAMPLE.replace("dt = 2e-4", "dt = 2e-4\nduration = 60.0").replace("length = 200.0",
-                                                                                        "length = 6000.0"))
+    # 3 million steps (the train stays on a 60 km section): long enough that the signal finds it running
+    path.write_text(EXAMPLE.replace("dt = 2e-4", "dt = 2e-4\nduration = 600.0").replace("length = 200.0",
+                                                                                         "length = 60000.0"))
     out = tmp_path / "r.nc"
     run = subprocess.Popen([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out), "--quiet"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -447,8 +448,9 @@ def test_no_room_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
 
 def test_ctrl_c_is_one_line_exit_130_and_nothing_left(tmp_path):
     path = tmp_path / "long.toml"
-    path.write_text(EXAMPLE.replace("dt = 2e-4", "dt = 2e-4\nduration = 60.0").replace("length = 200.0",
-                                                                                        "length = 6000.0"))
+    # 3 million steps (the train stays on a 60 km section): long enough that the signal finds it running
+    path.write_text(EXAMPLE.replace("dt = 2e-4", "dt = 2e-4\nduration = 600.0").replace("length = 200.0",
+                                                                                         "length = 60000.0"))
     out = tmp_path / "r.nc"
     out.write_text("old")
     run = subprocess.Popen([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out), "--quiet"],

@@ -201,7 +201,8 @@ def test_ctrl_c_keeps_the_finished_cases_and_records_no_interrupted_one(tmp_path
     130; the finished cases are kept and in summary.csv, the interrupted ones are not recorded as failed, no
     temporary file is left, and the same command runs the rest."""
     path = tmp_path / "slow.toml"
-    path.write_text(SCENARIO.format(duration=1.2))
+    # cases of about a second each (60 000 steps), so that the signal after the first finds others running
+    path.write_text(SCENARIO.format(duration=1.2).replace("dt = 5e-4", "dt = 2e-5"))
     out = tmp_path / "out"
     first = vtsgen("sweep", str(path), *VARY, "--out", str(out), "--workers", "2", "--quiet")
     try:
