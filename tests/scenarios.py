@@ -49,3 +49,11 @@ def cli(*args, cwd=None) -> Run:
         except SystemExit as exc:  # argparse's usage errors
             code = exc.code
     return Run(code, out.getvalue(), err.getvalue())
+
+
+def interruptible():
+    """A child's start (subprocess's preexec_fn): Ctrl-C as a terminal delivers it. A shell that runs the tests
+    as a background job starts them with SIGINT ignored, and a child inherits that."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -14,7 +14,7 @@ import pytest
 
 from modelgen.errors import InputError
 from runtime import scenario, sweep, vehicles
-from scenarios import cli
+from scenarios import cli, interruptible
 
 ROOT = Path(__file__).parent.parent
 EXAMPLE = (ROOT / "examples" / "harmonic_beam.toml").read_text()
@@ -454,7 +454,7 @@ def test_ctrl_c_is_one_line_exit_130_and_nothing_left(tmp_path):
     out = tmp_path / "r.nc"
     out.write_text("old")
     run = subprocess.Popen([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out), "--quiet"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=interruptible)
     start = time.time()
     while not list(tmp_path.glob(".r.nc.*")) and time.time() - start < 120:
         time.sleep(0.1)

@@ -13,6 +13,7 @@ import time
 import pytest
 
 from runtime import scenario, sweep
+from scenarios import interruptible
 
 SCENARIO = """
 [train]
@@ -54,7 +55,7 @@ def rows(out):
 
 def vtsgen(*args, **kw):
     return subprocess.Popen([sys.executable, "-m", "runtime.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=interruptible, **kw)
 
 
 @pytest.fixture(scope="module")
