@@ -691,7 +691,7 @@ def _quintic(table, u, h, top):
             h * h * 0.5 * (t3 - 2 * t4 + t5))
 
 
-@numba.njit(cache=True, fastmath=_FAST, inline="always")
+@numba.njit(cache=True, fastmath=_FAST)
 def _blend(table, k, d, w0, w1, w2, w3, w4, w5):
     """T^(d) at the point whose node and weights _quintic gave."""
     return (w0 * table[k, d] + w1 * table[k, d + 1] + w2 * table[k, d + 2] + w3 * table[k + 1, d]
