@@ -279,33 +279,35 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
             slopes_minus, plus_k, plus_w, L_q, L_w, L_A, L_d, dR):
     """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
     in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP. dR is filled when the residual moves."""
-    N = trk.Lam.size
+    N, W = trk.Lam.size, x.size
     V, e, dV = s.V, s.e, dirs.dV[j]
     alpha, beta, gamma = dirs.shape[j, 0], dirs.shape[j, 1], dirs.shape[j, 2]
-    dx = dirs.dx0[j] + t * dV
+    dx0 = dirs.dx0[j]
     moves = _moves(dirs, j)
-    t_q = np.empty(nq)
     L_q[:] = 0.0
     L_w[:] = 0.0
     if moves or alpha != 0.0 or beta != 0.0 or gamma != 0.0:  # the wheels' kinematics move
-        sc = dx + gamma * x
         c0, c1, c2 = alpha, alpha + beta, alpha + 2 * beta
-        dPA = c0 * prod[0] + sc * prod[1]
-        dPV = c0 * prod[4] + sc * prod[5]
-        dPAA = c0 * prod[7] + sc * prod[8]
-        ddPA = c1 * prod[1] + sc * prod[2]
-        ddPV = c1 * prod[5] + sc * prod[6]
-        dddPA = c2 * prod[2] + sc * prod[3]
-        dz = dPA + r1 * dx
-        dzd = dPV + dV * r1 + V * r2 * dx
-        dzdd = dPAA + 2 * V * dV * r2 + V * V * r3 * dx
-        if e != 0.0:
-            dzd += e * (dV * prod[1] + V * ddPA)
-            dzdd += e * (2 * dV * prod[5] + 2 * V * ddPV + 2 * V * dV * prod[2] + V * V * dddPA)
-        L_w[:] = -(veh.k1 * dz + veh.c1 * dzd + veh.m * dzdd)
+        dz, dzd = np.empty(W), np.empty(W)
+        k1, cw, m = veh.k1, veh.c1, veh.m
+        for w in range(W):  # wheel by wheel: no temporaries
+            dx = dx0[w] + t * dV
+            sc = dx + gamma * x[w]
+            dPA = c0 * prod[0, w] + sc * prod[1, w]
+            dPV = c0 * prod[4, w] + sc * prod[5, w]
+            dPAA = c0 * prod[7, w] + sc * prod[8, w]
+            dz[w] = dPA + r1[w] * dx
+            dzd[w] = dPV + dV * r1[w] + V * r2[w] * dx
+            dzdd = dPAA + 2 * V * dV * r2[w] + V * V * r3[w] * dx
+            if e != 0.0:
+                ddPA = c1 * prod[1, w] + sc * prod[2, w]
+                ddPV = c1 * prod[5, w] + sc * prod[6, w]
+                dddPA = c2 * prod[2, w] + sc * prod[3, w]
+                dzd[w] += e * (dV * prod[1, w] + V * ddPA)
+                dzdd += e * (2 * dV * prod[5, w] + 2 * V * ddPV + 2 * V * dV * prod[2, w] + V * V * dddPA)
+            L_w[w] = -(k1[w] * dz[w] + cw[w] * dzd[w] + m[w] * dzdd)
         _block_dot(veh.Kc, dz, L_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-        _block_dot(veh.Cc, dzd, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-        L_q += t_q
+        _block_dot(veh.Cc, dzd, L_q, veh.dofs, veh.wheels, AS_IS, 1.0, 1.0)
     if dirs.vehicle[j]:
         _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], z, zd, zdd, L_q, L_w)
     L_A[:] = 0.0
@@ -316,7 +318,7 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     L_d[:] = 0.0
     if s.correction and (moves or dirs.table[j]):
-        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
+        _residual_derivative(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
         L_d[:] = np.dot(dR, P)
 
 
