@@ -364,26 +364,24 @@ def _scaled_transpose(A, r, out):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _times(X, A, out, alpha, beta):
-    """out = alpha X A + beta out for X (B, n) and A (n, m), beta 0 (out not read) or 1: by rows for B < 4, the
-    sums innermost over A's rows, one matrix product for more. (OpenBLAS's matrix product copies its operands
-    into blocks first: for two or three rows that costs two to four times the products by rows.) Loops rather
-    than array expressions, which cost seconds to compile; beta a number, not a flag, so that Numba compiles
-    one version, not one per literal value."""
-    B, n, m, add = X.shape[0], A.shape[0], A.shape[1], beta != 0.0
+    """out = alpha X A + beta out for X (B, n) and A (n, m), beta 0 (out not read) or 1: BLAS's matrix-vector
+    product row by row for B < 4 (it reads A once: a third of the time of loops that add each row of A into
+    out), one matrix product for more (OpenBLAS's matrix product copies its operands into blocks first: for
+    two or three rows that costs two to four times the products by rows). Loops rather than array
+    expressions, which cost seconds to compile; beta a number, not a flag, so that Numba compiles one
+    version, not one per literal value."""
+    B, m, add = X.shape[0], A.shape[1], beta != 0.0
     if B >= 4:
         product = np.dot(np.ascontiguousarray(X), A)
         for b in range(B):
             for j in range(m):
                 out[b, j] = out[b, j] + alpha * product[b, j] if add else alpha * product[b, j]
         return
+    row = np.empty(m)
     for b in range(B):
-        if not add:
-            for j in range(m):
-                out[b, j] = 0.0
-        for i in range(n):
-            f = alpha * X[b, i]
-            for j in range(m):
-                out[b, j] += f * A[i, j]
+        np.dot(X[b], A, row)
+        for j in range(m):
+            out[b, j] = out[b, j] + alpha * row[j] if add else alpha * row[j]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -1079,14 +1077,9 @@ def _at_wheels(wk, u, v, a, nq, full, every, out):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _mode_sum(Phi, x, offset, out):
-    """out = Phi^T x[offset:offset + N] for Phi (N, W)."""
-    N, W = Phi.shape
-    for j in range(W):
-        out[j] = 0.0
-    for n in range(N):
-        f = x[offset + n]
-        for j in range(W):
-            out[j] += f * Phi[n, j]
+    """out = Phi^T x[offset:offset + N] for Phi (N, W): BLAS's matrix-vector product (reading Phi once, about
+    two thirds of the time of loops that add each row of Phi into out, a third at W = 8)."""
+    np.dot(x[offset:offset + Phi.shape[0]], Phi, out)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
