@@ -2,6 +2,7 @@
 
 The Python API: ``runtime.simulate(scenario)`` returns the results as an ``xarray.Dataset``;
 ``runtime.sensitivity(scenario, wrt=[...], of=[...])`` the gradients of rms outputs as a dict;
+``runtime.casadi_function(scenario, wrt=[...], of=[...])`` the same as a casadi.Function for design studies;
 ``scenario`` is a path, TOML text, or a dict of the scenario tables.
 """
 
@@ -18,3 +19,11 @@ def sensitivity(scenario, wrt, of, **options):
     from runtime.sensitivities import sensitivity as run
 
     return run(scenario, wrt, of, **options)
+
+
+def casadi_function(scenario, wrt, of, **options):
+    """The simulation as a casadi.Function of the parameters ``wrt`` to the outputs ``of``, with the
+    sensitivities' derivatives; see :mod:`runtime.design`."""
+    from runtime.design import casadi_function as make
+
+    return make(scenario, wrt, of, **options)
