@@ -152,6 +152,20 @@ def main(argv: list[str] | None = None) -> int:
                    help="tangent or adjoint sweep (default: the cheaper, by the measured cost of a direction)")
     p.set_defaults(run=_sensitivity)
 
+    p = sub.add_parser("optimize", parents=[quiet], help="design optimisation by IPOPT through CasADi, with the "
+                       "sensitivities' derivatives")
+    p.add_argument("scenario", help="scenario TOML file (its values are the start)")
+    p.add_argument("--vary", action="append", required=True, metavar="NAME=LOW:HIGH",
+                   help="a parameter of vtsgen sensitivity and its bounds (repeat for several)")
+    p.add_argument("--minimize", required=True, metavar="OUTPUT[:AGG]",
+                   help="an output of vtsgen sensitivity; AGG max (default), mean or an entry index")
+    p.add_argument("--subject-to", action="append", default=[], metavar="OUTPUT[:AGG]<=VALUE",
+                   help="a constraint (repeat for several)")
+    p.add_argument("--json", metavar="FILE", help="the result with the history of every iterate as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="the convergence history")
+    p.add_argument("--out", metavar="DIR", help="the simulation at the optimum: DIR/optimum.nc, DIR/summary.json")
+    p.set_defaults(run=_optimize)
+
     p = sub.add_parser("generate", parents=[quiet], help="generate the NumPy and CasADi modules of vehicles")
     p.add_argument("file", nargs="*", help="topology files or bundled vehicle names (default: every bundled vehicle)")
     p.add_argument("--backend", choices=("numpy", "casadi", "both"), default="both", help="default: both")
@@ -334,6 +348,36 @@ def _sensitivity(args) -> int:
         fd = [p.name for p in sensitivities.resolve(sc, args.wrt, args.of)[0] if p.kind == "fd"]
         print(sensitivity_report.format_table(result, sc, fd))
     return 0
+
+
+def _optimize(args) -> int:
+    from pathlib import Path
+
+    from runtime import optimize, results, scenario
+    from runtime.simulation import simulate
+    from runtime.sweep import scenario_key
+
+    sc = scenario.load(args.scenario)
+    design = optimize.parse(sc, args.vary, args.minimize, args.subject_to)
+    result = optimize.optimize(sc, design)
+    at_optimum = sc.replaced({scenario_key(n, sc): v for n, v in result["optimum"].items()})
+    ds = simulate(at_optimum)  # the optimum's own simulation: its true peaks beside the smooth stand-ins
+    peaks = results.summary(ds)
+    result["summary_at_optimum"] = peaks
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        results.to_netcdf(ds, out / "optimum.nc")
+        results.write_json(peaks, out / "summary.json")
+    if args.json:
+        results.write_json(result, args.json)
+    if args.plot:
+        optimize.plot(result, args.plot)
+    if not args.quiet:
+        shown = {f"peak {k}": max(peaks[f"peak_{k}"].values()) for k in
+                 ("carbody_acceleration", "wheel_unloading_rate", "rail_deflection") if peaks.get(f"peak_{k}")}
+        print(optimize.format_table(result, shown))
+    return 0 if result["success"] else 1
 
 
 def _generate(args) -> int:

@@ -1,0 +1,271 @@
+"""Design optimisation through CasADi (`vtsgen optimize`): IPOPT over runtime.casadi_function.
+
+    vtsgen optimize SCENARIO --vary NAME=LOW:HIGH ... --minimize OUTPUT[:AGG]
+        [--subject-to OUTPUT[:AGG]<=VALUE ...] [--json FILE] [--plot FILE] [--out DIR]
+
+NAME is a parameter of `vtsgen sensitivity` (its value in the scenario is the start), OUTPUT one of its
+outputs, AGG how the output's entries become one number: ``max`` (the default for several entries, ca.mmax:
+nonsmooth where the largest entry changes, for which the p-norm outputs are the smooth stand-ins), ``mean``,
+or an entry's index. IPOPT (casadi.nlpsol, limited-memory Hessian) works on x in [0, 1]^n, p = LOW + (HIGH -
+LOW) x, and on the objective divided by its value at the start, so that it sees numbers near 1; a
+constraint is taken as given. The optimum is simulated once more: its summary (the true peaks beside
+their p-norm stand-ins) and, with --out, DIR/optimum.nc and DIR/summary.json.
+
+IPOPT failing to converge is a result, not a crash: the status, the best feasible iterate and exit code 1.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from modelgen.errors import Collector
+
+AGGREGATES = ("max", "mean")
+FEASIBLE = 1e-6  # largest constraint violation of an iterate counted feasible (relative to its bound, or absolute)
+
+
+@dataclass(frozen=True)
+class Term:
+    """An output reduced to one number: its name, the aggregate ("max", "mean" or an entry index) and, for a
+    constraint, its upper bound."""
+
+    output: str
+    aggregate: str | int
+    bound: float | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.output}:{self.aggregate}" + ("" if self.bound is None else f" <= {self.bound:g}")
+
+
+@dataclass
+class Design:
+    """The parameters with their bounds, the objective and the constraints of a design problem."""
+
+    names: list[str]
+    low: np.ndarray
+    high: np.ndarray
+    objective: Term
+    constraints: list[Term] = field(default_factory=list)
+
+
+def _term(c: Collector, where: str, text: str, sizes: dict, bound: float | None = None) -> Term | None:
+    from runtime.sensitivities import OUTPUTS
+
+    output, _, aggregate = text.partition(":")
+    if output not in OUTPUTS:
+        c.add(where, f"'{output}' is not an output", f"use one of {', '.join(OUTPUTS)}")
+        return None
+    size = sizes[OUTPUTS[output]]
+    if size == 0:
+        c.add(where, f"'{output}' needs rail probes, and the scenario has none",
+              "add [output] probes = [x, ...] to the scenario")
+        return None
+    if not aggregate:
+        return Term(output, "max" if size > 1 else 0, bound)
+    if aggregate in AGGREGATES:
+        return Term(output, aggregate, bound)
+    if re.fullmatch(r"\d+", aggregate) and int(aggregate) < size:
+        return Term(output, int(aggregate), bound)
+    c.add(where, f"'{aggregate}' in '{text}' is neither max, mean nor an entry of {output} (0 to {size - 1})",
+          f"write {output}:max, {output}:mean or {output}:<entry index>")
+    return None
+
+
+def parse(sc, vary: list[str], minimize: str, subject_to: list[str]) -> Design:
+    """The problem of the command's arguments; every bad argument at once (InputError: exit 2)."""
+    from runtime.sensitivities import resolve
+
+    c = Collector("vtsgen optimize")
+    sizes = {"carbody": len(sc.train.carbodies), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
+    names, low, high = [], [], []
+    for item in vary:
+        name, sep, bounds = item.partition("=")
+        lo, colon, hi = bounds.partition(":")
+        try:
+            lo, hi = float(lo), float(hi)
+        except ValueError:
+            lo = hi = None
+        if not sep or not colon or lo is None or not (math.isfinite(lo) and math.isfinite(hi)):
+            c.add("--vary", f"'{item}' is not NAME=LOW:HIGH", "give bounds as numbers, e.g. "
+                  "double_deck_coach.bogies[0].secondary.stiffness=4e5:1.2e6")
+            continue
+        if lo >= hi:
+            c.add("--vary", f"'{item}': LOW {lo:g} is not below HIGH {hi:g}", "give LOW < HIGH")
+            continue
+        names.append(name)
+        low.append(lo)
+        high.append(hi)
+    objective = _term(c, "--minimize", minimize, sizes)
+    constraints = []
+    for item in subject_to:
+        text, sep, bound = item.partition("<=")
+        try:
+            value = float(bound)
+        except ValueError:
+            value = None
+        if not sep or value is None or not math.isfinite(value):
+            c.add("--subject-to", f"'{item}' is not OUTPUT[:AGG]<=VALUE", "write e.g. wheel_unloading_rate_pnorm:max<=0.6")
+            continue
+        term = _term(c, "--subject-to", text.strip(), sizes, value)
+        if term is not None:
+            constraints.append(term)
+    c.raise_if_any()
+    outputs = [objective.output] + [t.output for t in constraints]
+    params, _ = resolve(sc, names, list(dict.fromkeys(outputs)))
+    for p, lo, hi in zip(params, low, high):
+        if not lo <= p.value <= hi:
+            c.add("--vary", f"{p.name}: the scenario's value {p.value:g} (the start) is outside {lo:g}:{hi:g}",
+                  "widen the bounds to hold it, or set the start in the scenario")
+    c.raise_if_any()
+    return Design(names, np.array(low), np.array(high), objective, constraints)
+
+
+def _reduce(term: Term, y):
+    import casadi as ca
+
+    if term.aggregate == "max":
+        return ca.mmax(y)
+    if term.aggregate == "mean":
+        return ca.sum1(y) / y.numel()
+    return y[term.aggregate]
+
+
+def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 100) -> dict:
+    """IPOPT over the problem (module docstring): the result as the command's JSON (history of every iterate)."""
+    import casadi as ca
+
+    from runtime.design import casadi_function
+
+    outputs = list(dict.fromkeys([problem.objective.output] + [t.output for t in problem.constraints]))
+    f = casadi_function(sc, problem.names, outputs)
+    start_time = time.perf_counter()
+    span = problem.high - problem.low
+    x0 = (f.model.nominal - problem.low) / span
+    x = ca.MX.sym("x", len(problem.names))
+    y = dict(zip(outputs, f.call([problem.low + span * x])))
+    objective = _reduce(problem.objective, y[problem.objective.output])
+    start = float(ca.Function("start", [x], [objective])(x0))
+    scale = abs(start) if start != 0.0 else 1.0
+    g = ca.vertcat(*[_reduce(t, y[t.output]) for t in problem.constraints]) if problem.constraints else ca.MX(0, 1)
+    history = []
+    recorder = _Iterates(len(problem.names), g.numel(), history)
+    solver = ca.nlpsol("optimize", "ipopt", {"x": x, "f": objective / scale, "g": g},
+                       {"ipopt.hessian_approximation": "limited-memory", "ipopt.print_level": 0, "ipopt.sb": "yes",
+                        "print_time": False,
+                        "ipopt.tol": tolerance, "ipopt.max_iter": iterations, "iteration_callback": recorder})
+    bounds = [t.bound for t in problem.constraints]
+    solution = solver(x0=x0, lbx=0.0, ubx=1.0, lbg=-ca.inf, ubg=bounds or ca.DM(0, 1))
+    stats = solver.stats()
+    seconds = time.perf_counter() - start_time
+    for row in history:
+        row["parameters"] = dict(zip(problem.names, (problem.low + span * np.array(row.pop("x"))).tolist()))
+        row["objective"] *= scale
+        row["violation"] = max([0.0] + [c - b for c, b in zip(row["constraints"], bounds)])
+    feasible = [r for r in history if r["violation"] <= FEASIBLE * max([1.0] + [abs(b) for b in bounds])]
+    best = min(feasible, key=lambda r: r["objective"]) if feasible else None
+    x_opt = np.array(solution["x"]).ravel()
+    multipliers = np.array(solution["lam_g"]).ravel()
+    values = np.array(solution["g"]).ravel()
+    return {
+        "status": stats["return_status"], "success": bool(stats["success"]),
+        "optimum": dict(zip(problem.names, (problem.low + span * x_opt).tolist())),
+        "start": dict(zip(problem.names, f.model.nominal.tolist())),
+        "bounds": {n: [lo, hi] for n, lo, hi in zip(problem.names, problem.low.tolist(), problem.high.tolist())},
+        "objective": {"term": problem.objective.label, "start": start, "optimum": float(solution["f"]) * scale},
+        "constraints": [{"term": t.label, "value": float(v), "bound": t.bound, "multiplier": float(m) * scale,
+                         "active": bool(abs(v - t.bound) <= 1e-4 * max(1.0, abs(t.bound)) and m > 0)}
+                        for t, v, m in zip(problem.constraints, values, multipliers)],
+        "best_feasible": best, "simulations": f.model.runs, "iterations": stats["iter_count"],
+        "seconds": seconds, "history": history,
+    }
+
+
+class _Iterates:
+    """IPOPT's accepted iterates (nlpsol's iteration_callback): x, objective (scaled) and constraints, appended to
+    ``history``."""
+
+    def __new__(cls, n: int, m: int, history: list):
+        import casadi as ca
+
+        class Recorder(ca.Callback):
+            def __init__(self):
+                ca.Callback.__init__(self)
+                self.construct("iterates", {})
+
+            def get_n_in(self):
+                return ca.nlpsol_n_out()
+
+            def get_n_out(self):
+                return 1
+
+            def get_name_in(self, i):
+                return ca.nlpsol_out(i)
+
+            def get_name_out(self, i):
+                return "ret"
+
+            def get_sparsity_in(self, i):
+                name = ca.nlpsol_out(i)
+                return {"x": ca.Sparsity.dense(n, 1), "lam_x": ca.Sparsity.dense(n, 1), "g": ca.Sparsity.dense(m, 1),
+                        "lam_g": ca.Sparsity.dense(m, 1), "f": ca.Sparsity.dense(1, 1)}.get(name, ca.Sparsity(0, 0))
+
+            def eval(self, arg):
+                names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+                values = dict(zip(names, arg))
+                history.append({"iteration": len(history), "x": np.array(values["x"]).ravel().tolist(),
+                                "objective": float(values["f"]), "constraints": np.array(values["g"]).ravel().tolist()})
+                return [0]
+
+        return Recorder()
+
+
+def format_table(result: dict, peaks: dict | None = None) -> str:
+    """The command's table: the optimum against the start, the constraints, the cost; the optimum's peaks."""
+    lines = [f"IPOPT: {result['status']} after {result['iterations']} iterations, {result['simulations']} "
+             f"simulations (each with its gradient), {result['seconds']:.1f} s"]
+    width = max(len(n) for n in result["optimum"])
+    lines.append(f"  {'parameter':{width}s}  {'start':>12s}  {'optimum':>12s}  bounds")
+    for name, value in result["optimum"].items():
+        lo, hi = result["bounds"][name]
+        lines.append(f"  {name:{width}s}  {result['start'][name]:12.6g}  {value:12.6g}  {lo:g}:{hi:g}")
+    o = result["objective"]
+    lines.append(f"  minimised {o['term']}: {o['start']:.6g} at the start, {o['optimum']:.6g} at the optimum "
+                 f"({(o['optimum'] / o['start'] - 1) * 100 if o['start'] else 0.0:+.1f} %)")
+    for c in result["constraints"]:
+        state = f"active, multiplier {c['multiplier']:.3g}" if c["active"] else "inactive"
+        lines.append(f"  subject to {c['term']}: {c['value']:.6g} ({state})")
+    if not result["success"]:
+        best = result["best_feasible"]
+        lines.append("  not converged; best feasible iterate: " + (
+            "none" if best is None else f"iteration {best['iteration']}, objective {best['objective']:.6g}, "
+            + ", ".join(f"{k} = {v:.6g}" for k, v in best["parameters"].items())))
+    if peaks:
+        lines.append("  at the optimum (its own simulation): " + ", ".join(f"{k} {v:.4g}" for k, v in peaks.items()))
+    return "\n".join(lines)
+
+
+def plot(result: dict, path) -> None:
+    """The convergence history: the objective and the largest constraint violation against the iteration."""
+    import matplotlib.pyplot as plt
+
+    from modelgen.atomic import atomic_path
+
+    history = result["history"]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5), sharex=True, layout="constrained")
+    iterations = [r["iteration"] for r in history]
+    top.plot(iterations, [r["objective"] for r in history], "o-")
+    top.set_ylabel(result["objective"]["term"])
+    top.set_title(f"IPOPT: {result['status']}, {result['simulations']} simulations", fontsize=9, loc="left")
+    bottom.plot(iterations, [r["violation"] for r in history], "o-")
+    bottom.set_ylabel("largest constraint violation")
+    bottom.set_xlabel("iteration")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+
