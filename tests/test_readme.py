@@ -113,3 +113,13 @@ def test_the_examples_write_their_figures_outside_docs_unless_asked(tmp_path, mo
     assert (tmp_path / "example_output").is_dir() and not (figures.DOCS / "x.png").exists()
     monkeypatch.setattr(sys, "argv", ["example", "--docs"])
     assert figures.target("x.png", "an example") == figures.DOCS / "x.png"
+
+
+def test_the_casadi_design_example_in_the_readme_runs(monkeypatch, capsys):
+    """The README's nlpsol over runtime.casadi_function, as printed there: IPOPT converges."""
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Design optimisation"):]
+    code = section[section.index("```python\n") + len("```python\n"):section.index("```\n", section.index("```python"))]
+    monkeypatch.chdir(ROOT)
+    exec(compile(code, "README.md", "exec"), {})
+    assert capsys.readouterr().out.startswith("Solve_Succeeded")
