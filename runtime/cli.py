@@ -161,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="an output of vtsgen sensitivity; AGG max (default), mean or an entry index")
     p.add_argument("--subject-to", action="append", default=[], metavar="OUTPUT[:AGG]<=VALUE",
                    help="a constraint (repeat for several)")
+    p.add_argument("--seeds", type=int, metavar="N", help="optimise the mean over N irregularity samples (random track)")
     p.add_argument("--json", metavar="FILE", help="the result with the history of every iterate as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="the convergence history")
     p.add_argument("--out", metavar="DIR", help="the simulation at the optimum: DIR/optimum.nc, DIR/summary.json")
@@ -358,7 +359,7 @@ def _optimize(args) -> int:
     from runtime.sweep import scenario_key
 
     sc = scenario.load(args.scenario)
-    design = optimize.parse(sc, args.vary, args.minimize, args.subject_to)
+    design = optimize.parse(sc, args.vary, args.minimize, args.subject_to, args.seeds)
     result = optimize.optimize(sc, design)
     at_optimum = sc.replaced({scenario_key(n, sc): v for n, v in result["optimum"].items()})
     ds = simulate(at_optimum)  # the optimum's own simulation: its true peaks beside the smooth stand-ins

@@ -1,14 +1,17 @@
 """Design optimisation through CasADi (`vtsgen optimize`): IPOPT over runtime.casadi_function.
 
     vtsgen optimize SCENARIO --vary NAME=LOW:HIGH ... --minimize OUTPUT[:AGG]
-        [--subject-to OUTPUT[:AGG]<=VALUE ...] [--json FILE] [--plot FILE] [--out DIR]
+        [--subject-to OUTPUT[:AGG]<=VALUE ...] [--seeds N] [--json FILE] [--plot FILE] [--out DIR]
 
 NAME is a parameter of `vtsgen sensitivity` (its value in the scenario is the start), OUTPUT one of its
 outputs, AGG how the output's entries become one number: ``max`` (the default for several entries, ca.mmax:
 nonsmooth where the largest entry changes, for which the p-norm outputs are the smooth stand-ins), ``mean``,
 or an entry's index. IPOPT (casadi.nlpsol, limited-memory Hessian) works on x in [0, 1]^n, p = LOW + (HIGH -
 LOW) x, and on the objective divided by its value at the start, so that it sees numbers near 1; a
-constraint is taken as given. The optimum is simulated once more: its summary (the true peaks beside
+constraint is taken as given. With ``--seeds N`` every output is the mean over N irregularity samples (the
+scenario's seed and the next N - 1, as `vtsgen sweep --seeds`; a random irregularity only) before it is
+reduced: a design for random track, at N runs a point. The optimum is simulated once more (with the
+scenario's own seed): its summary (the true peaks beside
 their p-norm stand-ins) and, with --out, DIR/optimum.nc and DIR/summary.json.
 
 IPOPT failing to converge is a result, not a crash: the status, the best feasible iterate and exit code 1.
@@ -52,6 +55,7 @@ class Design:
     high: np.ndarray
     objective: Term
     constraints: list[Term] = field(default_factory=list)
+    seeds: int = 1
 
 
 def _term(c: Collector, where: str, text: str, sizes: dict, bound: float | None = None) -> Term | None:
@@ -77,7 +81,7 @@ def _term(c: Collector, where: str, text: str, sizes: dict, bound: float | None 
     return None
 
 
-def parse(sc, vary: list[str], minimize: str, subject_to: list[str]) -> Design:
+def parse(sc, vary: list[str], minimize: str, subject_to: list[str], seeds: int | None = None) -> Design:
     """The problem of the command's arguments; every bad argument at once (InputError: exit 2)."""
     from runtime.sensitivities import resolve
 
@@ -115,6 +119,10 @@ def parse(sc, vary: list[str], minimize: str, subject_to: list[str]) -> Design:
         term = _term(c, "--subject-to", text.strip(), sizes, value)
         if term is not None:
             constraints.append(term)
+    if seeds is not None and seeds < 1:
+        c.add("--seeds", f"must be >= 1, got {seeds}", "give the number of irregularity samples")
+    elif seeds is not None and sc.data.get("irregularity", {}).get("kind") != "psd":
+        c.add("--seeds", "needs a random irregularity", 'use [irregularity] kind = "psd" in the scenario')
     c.raise_if_any()
     outputs = [objective.output] + [t.output for t in constraints]
     params, _ = resolve(sc, names, list(dict.fromkeys(outputs)))
@@ -123,7 +131,7 @@ def parse(sc, vary: list[str], minimize: str, subject_to: list[str]) -> Design:
             c.add("--vary", f"{p.name}: the scenario's value {p.value:g} (the start) is outside {lo:g}:{hi:g}",
                   "widen the bounds to hold it, or set the start in the scenario")
     c.raise_if_any()
-    return Design(names, np.array(low), np.array(high), objective, constraints)
+    return Design(names, np.array(low), np.array(high), objective, constraints, seeds or 1)
 
 
 def _reduce(term: Term, y):
@@ -143,12 +151,15 @@ def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 
     from runtime.design import casadi_function
 
     outputs = list(dict.fromkeys([problem.objective.output] + [t.output for t in problem.constraints]))
-    f = casadi_function(sc, problem.names, outputs)
+    base = int(sc.data.get("irregularity", {}).get("seed", 0))
+    samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": base + i}) for i in range(problem.seeds)]
+    functions = [casadi_function(s, problem.names, outputs) for s in samples]
     start_time = time.perf_counter()
     span = problem.high - problem.low
-    x0 = (f.model.nominal - problem.low) / span
+    x0 = (functions[0].model.nominal - problem.low) / span
     x = ca.MX.sym("x", len(problem.names))
-    y = dict(zip(outputs, f.call([problem.low + span * x])))
+    columns = [f.call([problem.low + span * x]) for f in functions]  # per sample, per output
+    y = {o: sum(c[k] for c in columns) / len(columns) for k, o in enumerate(outputs)}
     objective = _reduce(problem.objective, y[problem.objective.output])
     start = float(ca.Function("start", [x], [objective])(x0))
     scale = abs(start) if start != 0.0 else 1.0
@@ -175,13 +186,13 @@ def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 
     return {
         "status": stats["return_status"], "success": bool(stats["success"]),
         "optimum": dict(zip(problem.names, (problem.low + span * x_opt).tolist())),
-        "start": dict(zip(problem.names, f.model.nominal.tolist())),
+        "start": dict(zip(problem.names, functions[0].model.nominal.tolist())), "seeds": problem.seeds,
         "bounds": {n: [lo, hi] for n, lo, hi in zip(problem.names, problem.low.tolist(), problem.high.tolist())},
         "objective": {"term": problem.objective.label, "start": start, "optimum": float(solution["f"]) * scale},
         "constraints": [{"term": t.label, "value": float(v), "bound": t.bound, "multiplier": float(m) * scale,
                          "active": bool(abs(v - t.bound) <= 1e-4 * max(1.0, abs(t.bound)) and m > 0)}
                         for t, v, m in zip(problem.constraints, values, multipliers)],
-        "best_feasible": best, "simulations": f.model.runs, "iterations": stats["iter_count"],
+        "best_feasible": best, "simulations": sum(f.model.runs for f in functions), "iterations": stats["iter_count"],
         "seconds": seconds, "history": history,
     }
 
@@ -227,8 +238,9 @@ class _Iterates:
 
 def format_table(result: dict, peaks: dict | None = None) -> str:
     """The command's table: the optimum against the start, the constraints, the cost; the optimum's peaks."""
+    samples = f", the mean over {result['seeds']} irregularity samples" if result["seeds"] > 1 else ""
     lines = [f"IPOPT: {result['status']} after {result['iterations']} iterations, {result['simulations']} "
-             f"simulations (each with its gradient), {result['seconds']:.1f} s"]
+             f"simulations (each with its gradient{samples}), {result['seconds']:.1f} s"]
     width = max(len(n) for n in result["optimum"])
     lines.append(f"  {'parameter':{width}s}  {'start':>12s}  {'optimum':>12s}  bounds")
     for name, value in result["optimum"].items():

@@ -84,3 +84,25 @@ def test_not_converging_is_a_result_with_the_best_feasible_iterate():
     table = optimize.format_table(result)
     assert "not converged; best feasible iterate: iteration" in table
     assert np.isfinite(result["objective"]["optimum"])
+
+
+def test_seeds_optimise_the_mean_over_irregularity_samples():
+    """--seeds 2 on a random profile: the objective at the start is the mean of the two samples' values, and
+    every point costs one run a sample."""
+    data = base(irregularity={"kind": "psd", "spectrum": "german_low", "seed": 3})
+    sc = scenario.load(data)
+    design = optimize.parse(sc, [f"{STIFFNESS}=4e5:1.6e6"], "carbody_acceleration_rms", [], seeds=2)
+    result = optimize.optimize(sc, design, iterations=3)
+    import runtime
+
+    samples = [runtime.sensitivity(sc.replaced({"irregularity.seed": s}), [STIFFNESS], ["carbody_acceleration_rms"])
+               for s in (3, 4)]
+    mean = np.mean([s["value"]["carbody_acceleration_rms"][0] for s in samples])
+    assert result["objective"]["start"] == pytest.approx(mean, rel=1e-12)
+    assert result["seeds"] == 2 and result["simulations"] % 2 == 0
+
+
+def test_seeds_need_a_random_irregularity(scenario_file):
+    run = cli("optimize", scenario_file, f"--vary={STIFFNESS}=4e5:1.6e6", "--minimize", "carbody_acceleration_rms",
+              "--seeds", "2")
+    assert run.returncode == 2 and "needs a random irregularity" in run.stderr
