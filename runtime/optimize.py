@@ -250,7 +250,9 @@ def format_table(result: dict, peaks: dict | None = None) -> str:
     lines.append(f"  minimised {o['term']}: {o['start']:.6g} at the start, {o['optimum']:.6g} at the optimum "
                  f"({(o['optimum'] / o['start'] - 1) * 100 if o['start'] else 0.0:+.1f} %)")
     for c in result["constraints"]:
-        state = f"active, multiplier {c['multiplier']:.3g}" if c["active"] else "inactive"
+        over = c["value"] - c["bound"]
+        state = (f"active, multiplier {c['multiplier']:.3g}" if c["active"] else
+                 f"violated by {over:.3g}" if over > FEASIBLE * max(1.0, abs(c["bound"])) else "inactive")
         lines.append(f"  subject to {c['term']}: {c['value']:.6g} ({state})")
     if not result["success"]:
         best = result["best_feasible"]
