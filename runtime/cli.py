@@ -163,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="a constraint (repeat for several)")
     p.add_argument("--seeds", type=int, metavar="N", help="optimise the mean over N irregularity samples (random track)")
     p.add_argument("--json", metavar="FILE", help="the result with the history of every iterate as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="the convergence history")
+    p.add_argument("--plot", metavar="FILE.png", help="the convergence history; with two parameters beside the "
+                   "iterates over the objective on a 7 x 7 grid (49 more runs)")
     p.add_argument("--out", metavar="DIR", help="the simulation at the optimum: DIR/optimum.nc, DIR/summary.json")
     p.set_defaults(run=_optimize)
 
@@ -372,8 +373,9 @@ def _optimize(args) -> int:
         results.write_json(peaks, out / "summary.json")
     if args.json:
         results.write_json(result, args.json)
-    if args.plot:
-        optimize.plot(result, args.plot)
+    if args.plot:  # with two parameters over the objective's contours on a coarse grid (49 more runs)
+        grid = optimize.contour(sc, design) if len(design.names) == 2 else None
+        optimize.plot(result, args.plot, grid)
     if not args.quiet:
         shown = {f"peak {k}": max(peaks[f"peak_{k}"].values()) for k in
                  ("carbody_acceleration", "wheel_unloading_rate", "rail_deflection") if peaks.get(f"peak_{k}")}

@@ -264,14 +264,45 @@ def format_table(result: dict, peaks: dict | None = None) -> str:
     return "\n".join(lines)
 
 
-def plot(result: dict, path) -> None:
-    """The convergence history: the objective and the largest constraint violation against the iteration."""
+def _value(term: Term, y: np.ndarray) -> float:
+    return float(y.max() if term.aggregate == "max" else y.mean() if term.aggregate == "mean" else y[term.aggregate])
+
+
+def contour(sc, problem: Design, points: int = 7) -> dict:
+    """The objective and the constraints on a coarse points x points grid of a two-parameter box (the same
+    sample mean as the optimiser's), for the plot: {"axes": [a, b], "objective": (points, points) indexed
+    [i_b, i_a], "constraints": [same]}. points^2 sensitivity runs a sample."""
+    from runtime.design import Model
+
+    outputs = list(dict.fromkeys([problem.objective.output] + [t.output for t in problem.constraints]))
+    base = int(sc.data.get("irregularity", {}).get("seed", 0))
+    samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": base + i}) for i in range(problem.seeds)]
+    models = [Model(s, problem.names, outputs) for s in samples]
+    axes = [np.linspace(lo, hi, points) for lo, hi in zip(problem.low, problem.high)]
+    objective = np.empty((points, points))
+    constraints = np.empty((len(problem.constraints), points, points))
+    for i, b in enumerate(axes[1]):
+        for j, a in enumerate(axes[0]):
+            values = [np.mean([m.at([a, b])[0][k] for m in models], axis=0) for k in range(len(outputs))]
+            y = dict(zip(outputs, values))
+            objective[i, j] = _value(problem.objective, y[problem.objective.output])
+            for k, term in enumerate(problem.constraints):
+                constraints[k, i, j] = _value(term, y[term.output])
+    return {"axes": [a.tolist() for a in axes], "objective": objective.tolist(), "constraints": constraints.tolist()}
+
+
+def plot(result: dict, path, grid: dict | None = None) -> None:
+    """The convergence history: the objective and the largest constraint violation against the iteration; with
+    ``grid`` (two parameters, :func:`contour`) beside it the iterates over the objective's contours, each
+    constraint's bound drawn and the side that breaks it hatched."""
     import matplotlib.pyplot as plt
 
     from modelgen.atomic import atomic_path
 
     history = result["history"]
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5), sharex=True, layout="constrained")
+    fig = plt.figure(figsize=(12 if grid else 7, 5), layout="constrained")
+    left, right = (fig.subfigures(1, 2, width_ratios=[1, 1]) if grid else (fig, None))
+    top, bottom = left.subplots(2, 1, sharex=True)
     iterations = [r["iteration"] for r in history]
     top.plot(iterations, [r["objective"] for r in history], "o-")
     top.set_ylabel(result["objective"]["term"])
@@ -279,6 +310,27 @@ def plot(result: dict, path) -> None:
     bottom.plot(iterations, [r["violation"] for r in history], "o-")
     bottom.set_ylabel("largest constraint violation")
     bottom.set_xlabel("iteration")
+    if grid:
+        ax = right.subplots()
+        a, b = grid["axes"]
+        filled = ax.contourf(a, b, grid["objective"], levels=12, cmap="viridis")
+        right.colorbar(filled, ax=ax, label=result["objective"]["term"])
+        for k, c in enumerate(result["constraints"]):
+            values = np.asarray(grid["constraints"][k])
+            if values.max() > c["bound"]:  # the side that breaks it, hatched
+                ax.contourf(a, b, values, levels=[c["bound"], values.max()], colors="none", hatches=["//"])
+            lines = ax.contour(a, b, values, levels=[c["bound"]], colors="red", linewidths=1.5)
+            ax.clabel(lines, fmt=lambda _, c=c: c["term"], fontsize=7)
+        names = list(result["optimum"])
+        path_a = [r["parameters"][names[0]] for r in history]
+        path_b = [r["parameters"][names[1]] for r in history]
+        ax.plot(path_a, path_b, "w.-", lw=1, label="iterates")
+        ax.plot(path_a[:1], path_b[:1], "ws", label="start")
+        ax.plot([result["optimum"][names[0]]], [result["optimum"][names[1]]], "r*", ms=12, label="optimum")
+        ax.set_xlabel(names[0], fontsize=8)
+        ax.set_ylabel(names[1], fontsize=8)
+        ax.set_title(f"objective on a {len(a)} x {len(b)} grid", fontsize=9, loc="left")
+        ax.legend(fontsize=7, loc="upper right")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
