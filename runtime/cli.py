@@ -162,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--subject-to", action="append", default=[], metavar="OUTPUT[:AGG]<=VALUE",
                    help="a constraint (repeat for several)")
     p.add_argument("--seeds", type=int, metavar="N", help="optimise the mean over N irregularity samples (random track)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run each point's samples on this Dask scheduler")
     p.add_argument("--json", metavar="FILE", help="the result with the history of every iterate as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="the convergence history; with two parameters beside the "
                    "iterates over the objective on a 7 x 7 grid (49 more runs)")
@@ -361,7 +362,19 @@ def _optimize(args) -> int:
 
     sc = scenario.load(args.scenario)
     design = optimize.parse(sc, args.vary, args.minimize, args.subject_to, args.seeds)
-    result = optimize.optimize(sc, design)
+    client = None
+    if args.scheduler:
+        from dask.distributed import Client, LocalCluster
+
+        from runtime.sweep import _connect
+
+        client = _connect(Client, LocalCluster, args.scheduler, None)
+    try:
+        result = optimize.optimize(sc, design, client=client)
+        grid = optimize.contour(sc, design, client=client) if args.plot and len(design.names) == 2 else None
+    finally:
+        if client is not None:
+            client.close()
     at_optimum = sc.replaced({scenario_key(n, sc): v for n, v in result["optimum"].items()})
     ds = simulate(at_optimum)  # the optimum's own simulation: its true peaks beside the smooth stand-ins
     peaks = results.summary(ds)
@@ -374,7 +387,6 @@ def _optimize(args) -> int:
     if args.json:
         results.write_json(result, args.json)
     if args.plot:  # with two parameters over the objective's contours on a coarse grid (49 more runs)
-        grid = optimize.contour(sc, design) if len(design.names) == 2 else None
         optimize.plot(result, args.plot, grid)
     if not args.quiet:
         shown = {f"peak {k}": max(peaks[f"peak_{k}"].values()) for k in

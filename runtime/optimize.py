@@ -144,22 +144,63 @@ def _reduce(term: Term, y):
     return y[term.aggregate]
 
 
-def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 100) -> dict:
-    """IPOPT over the problem (module docstring): the result as the command's JSON (history of every iterate)."""
+class SampleMean:
+    """Each output and its Jacobian as the mean over the irregularity samples of a design problem (the interface
+    of runtime.design.Model): a point's samples run together, on Dask with a ``client``, else in turn."""
+
+    def __init__(self, sc, problem: Design, client=None):
+        from runtime.design import Model
+
+        outputs = list(dict.fromkeys([problem.objective.output] + [t.output for t in problem.constraints]))
+        base = int(sc.data.get("irregularity", {}).get("seed", 0))
+        samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": base + i})
+                                                   for i in range(problem.seeds)]
+        self.models = [Model(s, problem.names, outputs) for s in samples]
+        first = self.models[0]
+        self.names, self.outputs, self.sizes, self.nominal = first.names, first.outputs, first.sizes, first.nominal
+        self.client, self.runs, self._seen = client, 0, {}
+
+    def at(self, p) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        p = np.asarray(p, dtype=float).ravel()
+        key = p.tobytes()
+        if key not in self._seen:
+            if self.client is None:
+                results = [m.at(p) for m in self.models]
+            else:
+                jobs = [(m.sc.data, m.sc.source, str(m.sc.base_dir), self.names, self.outputs, p) for m in self.models]
+                results = self.client.gather(self.client.map(_sample_at, jobs, pure=False))
+            self.runs += len(results)
+            self._seen[key] = tuple([np.mean([r[part][k] for r in results], axis=0) for k in range(len(self.outputs))]
+                                    for part in (0, 1))
+        return self._seen[key]
+
+
+def _sample_at(job):
+    """On a Dask worker: one sample's (values, Jacobians) at p."""
+    from pathlib import Path
+
+    from runtime import scenario
+    from runtime.design import Model
+
+    data, source, base_dir, names, outputs, p = job
+    return Model(scenario.from_dict(data, source, Path(base_dir)), names, outputs).at(p)
+
+
+def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 100, client=None) -> dict:
+    """IPOPT over the problem (module docstring): the result as the command's JSON (history of every iterate).
+    With a Dask ``client`` the samples of each point run on its cluster."""
     import casadi as ca
 
-    from runtime.design import casadi_function
+    from runtime.design import _Outputs
 
-    outputs = list(dict.fromkeys([problem.objective.output] + [t.output for t in problem.constraints]))
-    base = int(sc.data.get("irregularity", {}).get("seed", 0))
-    samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": base + i}) for i in range(problem.seeds)]
-    functions = [casadi_function(s, problem.names, outputs) for s in samples]
+    model = SampleMean(sc, problem, client)
+    f = _Outputs(model, "vtsgen_simulation", False)
+    outputs = model.outputs
     start_time = time.perf_counter()
     span = problem.high - problem.low
-    x0 = (functions[0].model.nominal - problem.low) / span
+    x0 = (model.nominal - problem.low) / span
     x = ca.MX.sym("x", len(problem.names))
-    columns = [f.call([problem.low + span * x]) for f in functions]  # per sample, per output
-    y = {o: sum(c[k] for c in columns) / len(columns) for k, o in enumerate(outputs)}
+    y = dict(zip(outputs, f.call([problem.low + span * x])))
     objective = _reduce(problem.objective, y[problem.objective.output])
     start = float(ca.Function("start", [x], [objective])(x0))
     scale = abs(start) if start != 0.0 else 1.0
@@ -186,13 +227,13 @@ def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 
     return {
         "status": stats["return_status"], "success": bool(stats["success"]),
         "optimum": dict(zip(problem.names, (problem.low + span * x_opt).tolist())),
-        "start": dict(zip(problem.names, functions[0].model.nominal.tolist())), "seeds": problem.seeds,
+        "start": dict(zip(problem.names, model.nominal.tolist())), "seeds": problem.seeds,
         "bounds": {n: [lo, hi] for n, lo, hi in zip(problem.names, problem.low.tolist(), problem.high.tolist())},
         "objective": {"term": problem.objective.label, "start": start, "optimum": float(solution["f"]) * scale},
         "constraints": [{"term": t.label, "value": float(v), "bound": t.bound, "multiplier": float(m) * scale,
                          "active": bool(abs(v - t.bound) <= 1e-4 * max(1.0, abs(t.bound)) and m > 0)}
                         for t, v, m in zip(problem.constraints, values, multipliers)],
-        "best_feasible": best, "simulations": sum(f.model.runs for f in functions), "iterations": stats["iter_count"],
+        "best_feasible": best, "simulations": model.runs, "iterations": stats["iter_count"],
         "seconds": seconds, "history": history,
     }
 
@@ -268,23 +309,18 @@ def _value(term: Term, y: np.ndarray) -> float:
     return float(y.max() if term.aggregate == "max" else y.mean() if term.aggregate == "mean" else y[term.aggregate])
 
 
-def contour(sc, problem: Design, points: int = 7) -> dict:
+def contour(sc, problem: Design, points: int = 7, client=None) -> dict:
     """The objective and the constraints on a coarse points x points grid of a two-parameter box (the same
     sample mean as the optimiser's), for the plot: {"axes": [a, b], "objective": (points, points) indexed
     [i_b, i_a], "constraints": [same]}. points^2 sensitivity runs a sample."""
-    from runtime.design import Model
-
-    outputs = list(dict.fromkeys([problem.objective.output] + [t.output for t in problem.constraints]))
-    base = int(sc.data.get("irregularity", {}).get("seed", 0))
-    samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": base + i}) for i in range(problem.seeds)]
-    models = [Model(s, problem.names, outputs) for s in samples]
+    model = SampleMean(sc, problem, client)
+    outputs = model.outputs
     axes = [np.linspace(lo, hi, points) for lo, hi in zip(problem.low, problem.high)]
     objective = np.empty((points, points))
     constraints = np.empty((len(problem.constraints), points, points))
     for i, b in enumerate(axes[1]):
         for j, a in enumerate(axes[0]):
-            values = [np.mean([m.at([a, b])[0][k] for m in models], axis=0) for k in range(len(outputs))]
-            y = dict(zip(outputs, values))
+            y = dict(zip(outputs, model.at([a, b])[0]))
             objective[i, j] = _value(problem.objective, y[problem.objective.output])
             for k, term in enumerate(problem.constraints):
                 constraints[k, i, j] = _value(term, y[term.output])

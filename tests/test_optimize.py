@@ -106,3 +106,28 @@ def test_seeds_need_a_random_irregularity(scenario_file):
     run = cli("optimize", scenario_file, f"--vary={STIFFNESS}=4e5:1.6e6", "--minimize", "carbody_acceleration_rms",
               "--seeds", "2")
     assert run.returncode == 2 and "needs a random irregularity" in run.stderr
+
+
+def test_the_samples_of_a_point_run_on_a_dask_scheduler(tmp_path):
+    """--seeds 2 --scheduler ADDRESS: the same result as the samples in turn (the same runs, the same numbers)."""
+    from distributed import LocalCluster
+
+    data = base(irregularity={"kind": "psd", "spectrum": "german_low", "seed": 3})
+    path = tmp_path / "random.toml"
+    path.write_text(as_toml(data))
+    sc = scenario.load(path)
+    design = optimize.parse(sc, [f"{STIFFNESS}=4e5:1.6e6"], "carbody_acceleration_rms", [], seeds=2)
+    in_turn = optimize.optimize(sc, design)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster:
+        run = cli("optimize", path, f"--vary={STIFFNESS}=4e5:1.6e6", "--minimize", "carbody_acceleration_rms",
+                  "--seeds", "2", "--scheduler", cluster.scheduler_address, "--json", tmp_path / "r.json", "--quiet")
+    assert run.returncode == 0, run.stderr
+    on_dask = json.loads((tmp_path / "r.json").read_text())
+    assert on_dask["optimum"] == in_turn["optimum"] and on_dask["simulations"] == in_turn["simulations"]
+    assert on_dask["objective"]["optimum"] == in_turn["objective"]["optimum"]
+
+
+def test_a_scheduler_that_does_not_answer_is_refused(scenario_file):
+    run = cli("optimize", scenario_file, f"--vary={STIFFNESS}=4e5:1.6e6", "--minimize", "carbody_acceleration_rms",
+              "--scheduler", "tcp://127.0.0.1:9")
+    assert run.returncode == 2 and "no Dask scheduler answers there" in run.stderr
