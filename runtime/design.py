@@ -75,8 +75,9 @@ class Model:
         return self._seen[key]
 
 
-class _Outputs(ca.Callback):
-    """p -> the outputs, its Jacobian from the model (or CasADi's finite differences)."""
+class SimulationFunction(ca.Callback):
+    """p -> the outputs as a casadi.Function (a Callback), its Jacobian from the model (runtime.design.Model, or
+    optimize.SampleMean: anything with names, outputs, sizes, nominal and at(p)), or CasADi's finite differences."""
 
     def __init__(self, model: Model, name: str, finite_differences: bool):
         ca.Callback.__init__(self)
@@ -156,5 +157,5 @@ def casadi_function(scenario, wrt, of, *, finite_differences: bool = False) -> c
     ``of`` as for runtime.sensitivity (bad names raise InputError). The Function's ``model`` attribute holds the
     nominal point (``model.nominal``) and the count of sensitivity runs (``model.runs``)."""
     model = Model(scenario, wrt, of)
-    return _Outputs(model, "vtsgen_simulation_relative" if finite_differences else "vtsgen_simulation",
+    return SimulationFunction(model, "vtsgen_simulation_relative" if finite_differences else "vtsgen_simulation",
                     finite_differences)

@@ -191,10 +191,10 @@ def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 
     With a Dask ``client`` the samples of each point run on its cluster."""
     import casadi as ca
 
-    from runtime.design import _Outputs
+    from runtime.design import SimulationFunction
 
     model = SampleMean(sc, problem, client)
-    f = _Outputs(model, "vtsgen_simulation", False)
+    f = SimulationFunction(model, "vtsgen_simulation", False)
     outputs = model.outputs
     start_time = time.perf_counter()
     span = problem.high - problem.low
