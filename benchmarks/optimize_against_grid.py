@@ -1,8 +1,9 @@
 """vtsgen optimize against a grid of the same box: the coach of the README's main job (examples/line_beam.toml),
 its secondary stiffness and damping within 0.5 to 2 times their values, minimising its car-body acceleration's
-rms with the largest wheel unloading rate's p-norm (the stand-in for the peak) held at a bound that is active.
+rms with the unloading rate's p-norm (the stand-in for the peak) of the coach's most unloaded wheel at the
+start held at a bound that is active.
 
-The bound: halfway between the p-norm at the start and at the optimum without it, so that the constraint
+The bound: the p-norm at the optimum without it, less half its fall from the start, so that the constraint
 binds. The grid: 15 x 15 points of the box (each a sensitivity run's values, the same numbers the optimiser
 sees), its best feasible point. Checked: the optimum within one grid cell of that point, and the constraint
 met at the optimum's own run; printed with the number of runs of each. ``--duration`` shortens the run (the
@@ -23,7 +24,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 NAMES = ["double_deck_coach.bogies[0].secondary.stiffness", "double_deck_coach.bogies[0].secondary.damping"]
-OBJECTIVE, CONSTRAINT = "carbody_acceleration_rms:1", "wheel_unloading_rate_pnorm:max"
+OBJECTIVE = "carbody_acceleration_rms:1"
 POINTS = 15
 
 
@@ -36,12 +37,12 @@ def load(duration):
 
 def evaluate(args):
     """(objective, constraint) at one point of the grid, in a worker."""
-    duration, point = args
+    duration, wheel, point = args
     from runtime.design import Model
 
     model = Model(load(duration), NAMES, ["carbody_acceleration_rms", "wheel_unloading_rate_pnorm"])
     values, _ = model.at(np.asarray(point))
-    return float(values[0][1]), float(values[1].max())
+    return float(values[0][1]), float(values[1][wheel])
 
 
 def main():
@@ -56,25 +57,29 @@ def main():
 
     nominal = Model(sc, NAMES, ["carbody_acceleration_rms"]).nominal
     box = [f"{n}={0.5 * v:g}:{2.0 * v:g}" for n, v in zip(NAMES, nominal)]
-    free = optimize.optimize(sc, optimize.parse(sc, box, OBJECTIVE, [f"{CONSTRAINT}<=1e9"]))
+    start = Model(sc, NAMES, ["wheel_unloading_rate_pnorm"]).at(nominal)[0][0]
+    coach = [w for w, name in enumerate(sc.train.wheels) if name.startswith("1:")]  # the coach's wheels
+    constraint = f"wheel_unloading_rate_pnorm:{max(coach, key=lambda w: start[w])}"
+    free = optimize.optimize(sc, optimize.parse(sc, box, OBJECTIVE, [f"{constraint}<=1e9"]))
     start_value, free_value = free["history"][0]["constraints"][0], free["constraints"][0]["value"]
-    bound = 0.5 * (start_value + free_value)
+    bound = free_value - 0.5 * abs(start_value - free_value)
     started = time.perf_counter()
-    result = optimize.optimize(sc, optimize.parse(sc, box, OBJECTIVE, [f"{CONSTRAINT}<={bound:.12g}"]))
+    result = optimize.optimize(sc, optimize.parse(sc, box, OBJECTIVE, [f"{constraint}<={bound:.12g}"]))
     optimiser_seconds = time.perf_counter() - started
     low, high = 0.5 * nominal, 2.0 * nominal
     axes = [np.linspace(lo, hi, POINTS) for lo, hi in zip(low, high)]
     grid = list(itertools.product(*axes))
     started = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        values = list(pool.map(evaluate, [(args.duration, p) for p in grid]))
+        wheel = int(constraint.rsplit(":", 1)[1])
+        values = list(pool.map(evaluate, [(args.duration, wheel, p) for p in grid]))
     grid_seconds = time.perf_counter() - started
     feasible = [(obj, p) for (obj, con), p in zip(values, grid) if con <= bound]
     best_value, best_point = min(feasible)
     optimum = np.array([result["optimum"][n] for n in NAMES])
     cells = np.abs(optimum - np.array(best_point)) / ((high - low) / (POINTS - 1))
-    own = Model(sc, NAMES, ["wheel_unloading_rate_pnorm"]).at(optimum)[0][0].max()
-    print(f"main job{'' if not args.duration else f', first {args.duration:g} s'}: bound {bound:.6g} on {CONSTRAINT} "
+    own = Model(sc, NAMES, ["wheel_unloading_rate_pnorm"]).at(optimum)[0][0][wheel]
+    print(f"main job{'' if not args.duration else f', first {args.duration:g} s'}: bound {bound:.6g} on {constraint} "
           f"(start {start_value:.6g}, optimum without it {free_value:.6g})")
     print(f"optimiser: {result['status']}, {result['simulations']} runs, {optimiser_seconds:.0f} s; objective "
           f"{result['objective']['optimum']:.6g}; constraint at its own run {own:.6g} "

@@ -30,6 +30,7 @@ from modelgen.errors import Collector
 
 AGGREGATES = ("max", "mean")
 FEASIBLE = 1e-6  # largest constraint violation of an iterate counted feasible (relative to its bound, or absolute)
+ACTIVE = 1e-6  # smallest multiplier (of the objective scaled to 1 at the start) of a constraint counted active
 
 
 @dataclass(frozen=True)
@@ -231,7 +232,7 @@ def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 
         "bounds": {n: [lo, hi] for n, lo, hi in zip(problem.names, problem.low.tolist(), problem.high.tolist())},
         "objective": {"term": problem.objective.label, "start": start, "optimum": float(solution["f"]) * scale},
         "constraints": [{"term": t.label, "value": float(v), "bound": t.bound, "multiplier": float(m) * scale,
-                         "active": bool(abs(v - t.bound) <= 1e-4 * max(1.0, abs(t.bound)) and m > 0)}
+                         "active": bool(m > ACTIVE)}
                         for t, v, m in zip(problem.constraints, values, multipliers)],
         "best_feasible": best, "simulations": model.runs, "iterations": stats["iter_count"],
         "seconds": seconds, "history": history,
