@@ -283,18 +283,18 @@ def format_table(result: dict, peaks: dict | None = None) -> str:
     samples = f", the mean over {result['seeds']} irregularity samples" if result["seeds"] > 1 else ""
     lines = [f"IPOPT: {result['status']} after {result['iterations']} iterations, {result['simulations']} "
              f"simulations (each with its gradient{samples}), {result['seconds']:.1f} s"]
-    width = max(len(n) for n in result["optimum"])
-    lines.append(f"  {'parameter':{width}s}  {'start':>12s}  {'optimum':>12s}  bounds")
+    width, last = max(len(n) for n in result["optimum"]), "optimum" if result["success"] else "last iterate"
+    lines.append(f"  {'parameter':{width}s}  {'start':>12s}  {last:>12s}  bounds")
     for name, value in result["optimum"].items():
         lo, hi = result["bounds"][name]
         lines.append(f"  {name:{width}s}  {result['start'][name]:12.6g}  {value:12.6g}  {lo:g}:{hi:g}")
     o = result["objective"]
-    lines.append(f"  minimised {o['term']}: {o['start']:.6g} at the start, {o['optimum']:.6g} at the optimum "
+    lines.append(f"  minimised {o['term']}: {o['start']:.6g} at the start, {o['optimum']:.6g} at the {last} "
                  f"({(o['optimum'] / o['start'] - 1) * 100 if o['start'] else 0.0:+.1f} %)")
     for c in result["constraints"]:
         over = c["value"] - c["bound"]
-        state = (f"active, multiplier {c['multiplier']:.3g}" if c["active"] else
-                 f"violated by {over:.3g}" if over > FEASIBLE * max(1.0, abs(c["bound"])) else "inactive")
+        state = (f"violated by {over:.3g}" if over > FEASIBLE * max(1.0, abs(c["bound"])) else
+                 f"active, multiplier {c['multiplier']:.3g}" if c["active"] else "inactive")
         lines.append(f"  subject to {c['term']}: {c['value']:.6g} ({state})")
     if not result["success"]:
         best = result["best_feasible"]

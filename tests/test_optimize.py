@@ -131,3 +131,13 @@ def test_a_scheduler_that_does_not_answer_is_refused(scenario_file):
     run = cli("optimize", scenario_file, f"--vary={STIFFNESS}=4e5:1.6e6", "--minimize", "carbody_acceleration_rms",
               "--scheduler", "tcp://127.0.0.1:9")
     assert run.returncode == 2 and "no Dask scheduler answers there" in run.stderr
+
+
+def test_an_infeasible_constraint_exits_1_with_the_status(scenario_file):
+    """No point of the box meets the bound: IPOPT says so, the table shows the last iterate and the violation,
+    exit 1, no traceback."""
+    run = cli("optimize", scenario_file, f"--vary={STIFFNESS}=4e5:1.6e6", "--minimize", "carbody_acceleration_rms",
+              "--subject-to", "wheel_unloading_rate_rms:max<=0.001")
+    assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr
+    assert "Infeasible_Problem_Detected" in run.stdout and "violated by" in run.stdout
+    assert "not converged; best feasible iterate: none" in run.stdout and "last iterate" in run.stdout
