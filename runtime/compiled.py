@@ -377,6 +377,10 @@ def _times(X, A, out, alpha, beta):
             for j in range(m):
                 out[b, j] = out[b, j] + alpha * product[b, j] if add else alpha * product[b, j]
         return
+    if not add and alpha == 1.0:  # straight into out: no temporary
+        for b in range(B):
+            np.dot(X[b], A, out[b])
+        return
     row = np.empty(m)
     for b in range(B):
         np.dot(X[b], A, row)

@@ -33,7 +33,7 @@ class Model:
 
     def __init__(self, scenario, wrt, of):
         from runtime import scenario as scenario_module
-        from runtime.sensitivities import resolve
+        from runtime.sensitivities import OUTPUTS, entry_counts, resolve
         from runtime.sweep import scenario_key
 
         self.sc = scenario_module.load(scenario)
@@ -41,15 +41,9 @@ class Model:
         self.names = [p.name for p in params]
         self.nominal = np.array([p.value for p in params], dtype=float)
         self.keys = [scenario_key(name, self.sc) for name in self.names]
-        self.sizes = [self._size(name) for name in self.outputs]
+        counts = entry_counts(self.sc)
+        self.sizes = [counts[OUTPUTS[name]] for name in self.outputs]
         self.runs, self._seen = 0, {}
-
-    def _size(self, output: str) -> int:
-        from runtime.sensitivities import OUTPUTS
-
-        kind = OUTPUTS[output]
-        return {"carbody": len(self.sc.train.carbodies), "wheel": len(self.sc.train.wheels),
-                "probe": len(self.sc.probes)}[kind]
 
     def at(self, p) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """(values, Jacobians) at p: the outputs (size_k,) and d output / d p (size_k, n)."""

@@ -58,6 +58,11 @@ class Design:
     constraints: list[Term] = field(default_factory=list)
     seeds: int = 1
 
+    @property
+    def outputs(self) -> list[str]:
+        """The outputs the objective and the constraints use, each once."""
+        return list(dict.fromkeys([self.objective.output] + [t.output for t in self.constraints]))
+
 
 def _term(c: Collector, where: str, text: str, sizes: dict, bound: float | None = None) -> Term | None:
     from runtime.sensitivities import OUTPUTS
@@ -84,10 +89,10 @@ def _term(c: Collector, where: str, text: str, sizes: dict, bound: float | None 
 
 def parse(sc, vary: list[str], minimize: str, subject_to: list[str], seeds: int | None = None) -> Design:
     """The problem of the command's arguments; every bad argument at once (InputError: exit 2)."""
-    from runtime.sensitivities import resolve
+    from runtime.sensitivities import entry_counts, resolve
 
     c = Collector("vtsgen optimize")
-    sizes = {"carbody": len(sc.train.carbodies), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
+    sizes = entry_counts(sc)
     names, low, high = [], [], []
     for item in vary:
         name, sep, bounds = item.partition("=")
@@ -125,14 +130,14 @@ def parse(sc, vary: list[str], minimize: str, subject_to: list[str], seeds: int 
     elif seeds is not None and sc.data.get("irregularity", {}).get("kind") != "psd":
         c.add("--seeds", "needs a random irregularity", 'use [irregularity] kind = "psd" in the scenario')
     c.raise_if_any()
-    outputs = [objective.output] + [t.output for t in constraints]
-    params, _ = resolve(sc, names, list(dict.fromkeys(outputs)))
+    design = Design(names, np.array(low), np.array(high), objective, constraints, seeds or 1)
+    params, _ = resolve(sc, names, design.outputs)
     for p, lo, hi in zip(params, low, high):
         if not lo <= p.value <= hi:
             c.add("--vary", f"{p.name}: the scenario's value {p.value:g} (the start) is outside {lo:g}:{hi:g}",
                   "widen the bounds to hold it, or set the start in the scenario")
     c.raise_if_any()
-    return Design(names, np.array(low), np.array(high), objective, constraints, seeds or 1)
+    return design
 
 
 def _reduce(term: Term, y):
@@ -151,12 +156,11 @@ class SampleMean:
 
     def __init__(self, sc, problem: Design, client=None):
         from runtime.design import Model
+        from runtime.sweep import irregularity_seeds
 
-        outputs = list(dict.fromkeys([problem.objective.output] + [t.output for t in problem.constraints]))
-        base = int(sc.data.get("irregularity", {}).get("seed", 0))
-        samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": base + i})
-                                                   for i in range(problem.seeds)]
-        self.models = [Model(s, problem.names, outputs) for s in samples]
+        samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": seed})
+                                                   for seed in irregularity_seeds(sc, problem.seeds)]
+        self.models = [Model(s, problem.names, problem.outputs) for s in samples]
         first = self.models[0]
         self.names, self.outputs, self.sizes, self.nominal = first.names, first.outputs, first.sizes, first.nominal
         self.client, self.runs, self._seen = client, 0, {}
@@ -306,14 +310,14 @@ def format_table(result: dict, peaks: dict | None = None) -> str:
     return "\n".join(lines)
 
 
-def _value(term: Term, y: np.ndarray) -> float:
-    return float(y.max() if term.aggregate == "max" else y.mean() if term.aggregate == "mean" else y[term.aggregate])
 
 
 def contour(sc, problem: Design, points: int = 7, client=None) -> dict:
     """The objective and the constraints on a coarse points x points grid of a two-parameter box (the same
     sample mean as the optimiser's), for the plot: {"axes": [a, b], "objective": (points, points) indexed
     [i_b, i_a], "constraints": [same]}. points^2 sensitivity runs a sample."""
+    import casadi as ca
+
     model = SampleMean(sc, problem, client)
     outputs = model.outputs
     axes = [np.linspace(lo, hi, points) for lo, hi in zip(problem.low, problem.high)]
@@ -322,9 +326,9 @@ def contour(sc, problem: Design, points: int = 7, client=None) -> dict:
     for i, b in enumerate(axes[1]):
         for j, a in enumerate(axes[0]):
             y = dict(zip(outputs, model.at([a, b])[0]))
-            objective[i, j] = _value(problem.objective, y[problem.objective.output])
+            objective[i, j] = float(_reduce(problem.objective, ca.DM(y[problem.objective.output])))
             for k, term in enumerate(problem.constraints):
-                constraints[k, i, j] = _value(term, y[term.output])
+                constraints[k, i, j] = float(_reduce(term, ca.DM(y[term.output])))
     return {"axes": [a.tolist() for a in axes], "objective": objective.tolist(), "constraints": constraints.tolist()}
 
 

@@ -110,7 +110,7 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
     for p in params:
         if p.kind == "fd":
             gradient[p.name] = _finite_difference(sc, p, outputs)
-    sizes = {"carbody": len(sc.train.carbodies), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
+    sizes = entry_counts(sc)
     result = {"value": {}, "gradient": {}, "elasticity": {}}
     empty = _empty(sc, outputs, sweeps.window)
     if empty:  # never a bare null: which entry, which window, the fix
@@ -128,6 +128,11 @@ def sensitivity(scenario, wrt, of, *, mode: str = "auto", progress: bool = False
         with np.errstate(divide="ignore", invalid="ignore"):  # undefined where J = 0
             result["elasticity"][name] = {p.name: _listed(gradient[p.name][rows] * p.value / J) for p in params}
     return result
+
+
+def entry_counts(sc) -> dict:
+    """The entries of each kind of output (OUTPUTS' values): car bodies, wheels, probes."""
+    return {"carbody": len(sc.train.carbodies), "wheel": len(sc.train.wheels), "probe": len(sc.probes)}
 
 
 def _empty(sc, outputs: list[str], window: np.ndarray) -> dict:

@@ -97,8 +97,7 @@ def parse_vary(items: list[str], sc: scenario_module.Scenario, seeds: int | None
         if sc.data.get("irregularity", {}).get("kind") != "psd":
             c.add("--seeds", "needs a random irregularity", 'use [irregularity] kind = "psd" in the scenario')
         else:
-            base = int(sc.data["irregularity"].get("seed", 0))
-            grid["irregularity.seed"] = [base + i for i in range(seeds)]
+            grid["irregularity.seed"] = irregularity_seeds(sc, seeds)
     keys = list(grid)
     cases = []
     for combination in itertools.product(*(grid[k] for k in keys)):
@@ -127,6 +126,12 @@ def scenario_key(key: str, sc: scenario_module.Scenario) -> str:
                                          f"use a dotted key of the tables {', '.join(SCENARIO_TABLES)} (e.g. "
                                          f"train.speed_kmh), or '<vehicle>.<PARAMETER>' with a vehicle of "
                                          f"{', '.join(sorted(names))}")])
+
+
+def irregularity_seeds(sc: scenario_module.Scenario, count: int) -> list[int]:
+    """The seeds of ``count`` irregularity samples: the scenario's own and the next ones."""
+    base = int(sc.data.get("irregularity", {}).get("seed", 0))
+    return [base + i for i in range(count)]
 
 
 def case_id(changes: dict) -> str:
