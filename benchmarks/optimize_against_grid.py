@@ -1,10 +1,12 @@
 """vtsgen optimize against a grid of the same box: the coach of the README's main job (examples/line_beam.toml),
 its secondary stiffness and damping within 0.5 to 2 times their values, minimising its car-body acceleration's
-rms with the unloading rate's p-norm (the stand-in for the peak) of the coach's most unloaded wheel at the
-start held at a bound that is active.
+rms with the unloading rate's p-norm (the stand-in for the peak) of one of the coach's wheels held at a bound
+that is active.
 
-The bound: the p-norm at the optimum without it, less half its fall from the start, so that the constraint
-binds. The grid: 15 x 15 points of the box (each a sensitivity run's values, the same numbers the optimiser
+The constraint: the optimum without it is found first; the coach's wheel whose p-norm it raises most from the
+start (the wheel that the objective's optimum trades away) is bounded half-way between its start and that
+optimum, so that the start is feasible and the constraint binds. Every design is assessed over the start's
+window (runtime.design.scenario_at). The grid: 15 x 15 points of the box (each a sensitivity run's values, the same numbers the optimiser
 sees), its best feasible point. Checked: the optimum within one grid cell of that point, and the constraint
 met at the optimum's own run; printed with the number of runs of each. ``--duration`` shortens the run (the
 whole main job by default: 225 runs of it take about half an hour on two cores). Usage:
@@ -57,12 +59,18 @@ def main():
 
     nominal = Model(sc, NAMES, ["carbody_acceleration_rms"]).nominal
     box = [f"{n}={0.5 * v:g}:{2.0 * v:g}" for n, v in zip(NAMES, nominal)]
-    start = Model(sc, NAMES, ["wheel_unloading_rate_pnorm"]).at(nominal)[0][0]
+    free = optimize.optimize(sc, optimize.parse(sc, box, OBJECTIVE, []))
+    wheels = Model(sc, NAMES, ["wheel_unloading_rate_pnorm"])
+    start = wheels.at(nominal)[0][0]
+    at_free = wheels.at(np.array([free["optimum"][n] for n in NAMES]))[0][0]
     coach = [w for w, name in enumerate(sc.train.wheels) if name.startswith("1:")]  # the coach's wheels
-    constraint = f"wheel_unloading_rate_pnorm:{max(coach, key=lambda w: start[w])}"
-    free = optimize.optimize(sc, optimize.parse(sc, box, OBJECTIVE, [f"{constraint}<=1e9"]))
-    start_value, free_value = free["history"][0]["constraints"][0], free["constraints"][0]["value"]
-    bound = free_value - 0.5 * abs(start_value - free_value)
+    wheel = max(coach, key=lambda w: at_free[w] / start[w])
+    if at_free[wheel] <= start[wheel]:
+        raise SystemExit("the optimum without a constraint lowers every coach wheel's unloading p-norm: no bound on "
+                         "them binds with the start feasible (try another --duration)")
+    constraint = f"wheel_unloading_rate_pnorm:{wheel}"
+    start_value, free_value = start[wheel], at_free[wheel]
+    bound = free_value - 0.5 * (free_value - start_value)
     started = time.perf_counter()
     result = optimize.optimize(sc, optimize.parse(sc, box, OBJECTIVE, [f"{constraint}<={bound:.12g}"]))
     optimiser_seconds = time.perf_counter() - started
@@ -71,7 +79,6 @@ def main():
     grid = list(itertools.product(*axes))
     started = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        wheel = int(constraint.rsplit(":", 1)[1])
         values = list(pool.map(evaluate, [(args.duration, wheel, p) for p in grid]))
     grid_seconds = time.perf_counter() - started
     feasible = [(obj, p) for (obj, con), p in zip(values, grid) if con <= bound]

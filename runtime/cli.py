@@ -357,6 +357,7 @@ def _optimize(args) -> int:
     from pathlib import Path
 
     from runtime import optimize, results, scenario
+    from runtime.design import scenario_at
     from runtime.simulation import simulate
     from runtime.sweep import scenario_key
 
@@ -375,7 +376,7 @@ def _optimize(args) -> int:
     finally:
         if client is not None:
             client.close()
-    at_optimum = sc.replaced({scenario_key(n, sc): v for n, v in result["optimum"].items()})
+    at_optimum = scenario_at(sc, {scenario_key(n, sc): v for n, v in result["optimum"].items()})
     ds = simulate(at_optimum)  # the optimum's own simulation: its true peaks beside the smooth stand-ins
     peaks = results.summary(ds)
     result["summary_at_optimum"] = peaks

@@ -21,15 +21,26 @@ step is one absolute number, and its forward differences scale it by the seed.
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 
 from modelgen.errors import InputError, Problem
 
 
+def scenario_at(sc, changes: dict):
+    """The scenario ``sc`` with the dotted keys ``changes`` replaced and its window held: every design is assessed
+    over the samples of the start's window. The default window of a following track begins once the vehicles'
+    start-up has passed, which the suspension sets (runtime.window.default_following); left to each design, it
+    would move with the parameters, and the outputs would jump where it does (an overdamped secondary
+    suspension starts its window a second later)."""
+    return dataclasses.replace(sc.replaced(changes), window=sc.window)
+
+
 class Model:
-    """The parameters' scenario at a point p and its outputs with their Jacobians, by runtime.sensitivity, each
-    point once (``runs`` counts the sensitivity runs)."""
+    """The parameters' scenario at a point p (:func:`scenario_at`: the start's window) and its outputs with their
+    Jacobians, by runtime.sensitivity, each point once (``runs`` counts the sensitivity runs)."""
 
     def __init__(self, scenario, wrt, of):
         from runtime import scenario as scenario_module
@@ -52,7 +63,7 @@ class Model:
         if key not in self._seen:
             from runtime.sensitivities import sensitivity
 
-            sc = self.sc.replaced(dict(zip(self.keys, map(float, p))))
+            sc = scenario_at(self.sc, dict(zip(self.keys, map(float, p))))
             result = sensitivity(sc, self.names, self.outputs)
             self.runs += 1
             values, jacobians = [], []

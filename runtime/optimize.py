@@ -8,7 +8,10 @@ outputs, AGG how the output's entries become one number: ``max`` (the default fo
 nonsmooth where the largest entry changes, for which the p-norm outputs are the smooth stand-ins), ``mean``,
 or an entry's index. IPOPT (casadi.nlpsol, limited-memory Hessian) works on x in [0, 1]^n, p = LOW + (HIGH -
 LOW) x, and on the objective divided by its value at the start, so that it sees numbers near 1; a
-constraint is taken as given. With ``--seeds N`` every output is the mean over N irregularity samples (the
+constraint g <= b is posed as (g - b) / s <= 0, with s the constraint's change across the box by its gradient
+at the start (sum over the parameters of |dg/dx|), so that a constraint that the parameters move little (a
+wheel's unloading, set mostly by the track) still moves by about 1 over the box, far above IPOPT's
+feasibility tolerance. With ``--seeds N`` every output is the mean over N irregularity samples (the
 scenario's seed and the next N - 1, as `vtsgen sweep --seeds`; a random irregularity only) before it is
 reduced: a design for random track, at N runs a point. The optimum is simulated once more (with the
 scenario's own seed): its summary (the true peaks beside
@@ -30,7 +33,7 @@ from modelgen.errors import Collector
 
 AGGREGATES = ("max", "mean")
 FEASIBLE = 1e-6  # largest constraint violation of an iterate counted feasible (relative to its bound, or absolute)
-ACTIVE = 1e-6  # smallest multiplier (of the objective scaled to 1 at the start) of a constraint counted active
+ACTIVE = 1e-6  # smallest multiplier (objective and constraint as IPOPT sees them, scaled) of a constraint counted active
 
 
 @dataclass(frozen=True)
@@ -210,34 +213,37 @@ def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 
     start = float(ca.Function("start", [x], [objective])(x0))
     scale = abs(start) if start != 0.0 else 1.0
     g = ca.vertcat(*[_reduce(t, y[t.output]) for t in problem.constraints]) if problem.constraints else ca.MX(0, 1)
+    bounds = np.array([t.bound for t in problem.constraints])
+    change = np.abs(np.array(ca.Function("slopes", [x], [ca.jacobian(g, x)])(x0))).sum(axis=1)
+    spread = np.where(change > 0.0, change, np.maximum(np.abs(bounds), 1.0))  # the constraints' scales, s
     history = []
     recorder = _Iterates(len(problem.names), g.numel(), history)
-    solver = ca.nlpsol("optimize", "ipopt", {"x": x, "f": objective / scale, "g": g},
+    solver = ca.nlpsol("optimize", "ipopt", {"x": x, "f": objective / scale, "g": (g - bounds) / spread},
                        {"ipopt.hessian_approximation": "limited-memory", "ipopt.print_level": 0, "ipopt.sb": "yes",
                         "print_time": False,
                         "ipopt.tol": tolerance, "ipopt.max_iter": iterations, "iteration_callback": recorder})
-    bounds = [t.bound for t in problem.constraints]
-    solution = solver(x0=x0, lbx=0.0, ubx=1.0, lbg=-ca.inf, ubg=bounds or ca.DM(0, 1))
+    solution = solver(x0=x0, lbx=0.0, ubx=1.0, lbg=-ca.inf, ubg=0.0)
     stats = solver.stats()
     seconds = time.perf_counter() - start_time
     for row in history:
         row["parameters"] = dict(zip(problem.names, (problem.low + span * np.array(row.pop("x"))).tolist()))
         row["objective"] *= scale
+        row["constraints"] = (bounds + spread * np.array(row["constraints"])).tolist()
         row["violation"] = max([0.0] + [c - b for c, b in zip(row["constraints"], bounds)])
     feasible = [r for r in history if r["violation"] <= FEASIBLE * max([1.0] + [abs(b) for b in bounds])]
     best = min(feasible, key=lambda r: r["objective"]) if feasible else None
     x_opt = np.array(solution["x"]).ravel()
     multipliers = np.array(solution["lam_g"]).ravel()
-    values = np.array(solution["g"]).ravel()
+    values = bounds + spread * np.array(solution["g"]).ravel()
     return {
         "status": stats["return_status"], "success": bool(stats["success"]),
         "optimum": dict(zip(problem.names, (problem.low + span * x_opt).tolist())),
         "start": dict(zip(problem.names, model.nominal.tolist())), "seeds": problem.seeds,
         "bounds": {n: [lo, hi] for n, lo, hi in zip(problem.names, problem.low.tolist(), problem.high.tolist())},
         "objective": {"term": problem.objective.label, "start": start, "optimum": float(solution["f"]) * scale},
-        "constraints": [{"term": t.label, "value": float(v), "bound": t.bound, "multiplier": float(m) * scale,
+        "constraints": [{"term": t.label, "value": float(v), "bound": t.bound, "multiplier": float(m * scale / sp),
                          "active": bool(m > ACTIVE)}
-                        for t, v, m in zip(problem.constraints, values, multipliers)],
+                        for t, v, m, sp in zip(problem.constraints, values, multipliers, spread)],
         "best_feasible": best, "simulations": model.runs, "iterations": stats["iter_count"],
         "seconds": seconds, "history": history,
     }

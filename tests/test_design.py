@@ -92,3 +92,23 @@ def test_bad_names_are_refused_with_the_fix():
     with pytest.raises(InputError) as error:
         runtime.casadi_function(base(), WRT[:1], ["no_such_output"])
     assert "no_such_output" in str(error.value) and "use one of" in str(error.value)
+
+
+def test_every_design_is_assessed_over_the_start_s_window():
+    """On a following track the default window begins after the vehicles' start-up, which the suspension sets: a
+    design's scenario (runtime.design.scenario_at) keeps the start's window, where its own default would begin
+    later (an overdamped secondary suspension: half the stiffness, four times the damping)."""
+    from runtime import scenario
+    from runtime.design import scenario_at
+    from test_sensitivity import TRACK
+
+    data = base(track={k: v for k, v in TRACK.items() if k != "length"} | {"extent": "following", "modes": 40})
+    data["output"] = {"probes": [40.0], "every": 2}
+    sc = scenario.load(data)
+    changes = {"parameters.double_deck_coach.bogies[0].secondary.stiffness": 0.5 * 8.2e5,
+               "parameters.double_deck_coach.bogies[0].secondary.damping": 4 * 2.174e5}
+    own = sc.replaced(changes)
+    assert own.window.after > 1.5 * sc.window.after > 0  # the design's own default: a later start
+    held = scenario_at(sc, changes)
+    assert held.window == sc.window
+    assert held.parameters[0].tolist() == own.parameters[0].tolist() != sc.parameters[0].tolist()
