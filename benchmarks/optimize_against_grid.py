@@ -89,11 +89,13 @@ def main():
     print(f"main job{'' if not args.duration else f', first {args.duration:g} s'}: bound {bound:.6g} on {constraint} "
           f"(start {start_value:.6g}, optimum without it {free_value:.6g})")
     print(f"optimiser: {result['status']}, {result['simulations']} runs, {optimiser_seconds:.0f} s; objective "
-          f"{result['objective']['optimum']:.6g}; constraint at its own run {own:.6g} "
+          f"{result['objective']['optimum']:.6g} at " + ", ".join(f"{v:.6g}" for v in optimum) + " ("
+          + ", ".join(f"{v / n:.3g}" for v, n in zip(optimum, nominal)) + f" times the start); constraint at its own run {own:.6g} "
           f"({'met' if own <= bound * (1 + 1e-6) else 'NOT met'}), "
           f"{'active' if result['constraints'][0]['active'] else 'inactive'}")
     print(f"grid {POINTS} x {POINTS}: {len(grid)} runs, {grid_seconds:.0f} s on {args.workers} workers; best feasible "
-          f"{best_value:.6g} at " + ", ".join(f"{v:.6g}" for v in best_point))
+          f"{best_value:.6g} at " + ", ".join(f"{v:.6g}" for v in best_point) + " ("
+          + ", ".join(f"{v / n:.3g}" for v, n in zip(best_point, nominal)) + " times the start)")
     print(f"optimum - best grid point: {cells[0]:.2f} and {cells[1]:.2f} grid cells "
           f"({'within one cell' if np.all(cells <= 1.0) else 'NOT within one cell'})")
 
