@@ -115,14 +115,11 @@ class Work(_Fields):
     """Per-step arrays: shapes and their x-derivatives at the wheels (N, W), Lambda^-1 Phi, the Hermite shapes
     and their x-derivatives wheel-major (4, W, N), R, the W x W system (factors in place, or T with Hertz
     contact) and its pivots, each wheel's element and Hermite basis (values, first and second x-derivatives),
-    scratch rows of the sine recurrence, the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2),
-    the step's slots (``slots_q`` f_q, q (2, nq); ``slots_w`` w, b_d, d (3, W); ``slots_N`` b_A, A (2, N)), and
-    the rows that _rhs, _solve and their transposes work in (``rows_q`` (2 R, nq), ``rows_w`` (4 R, W),
-    ``rows_N`` (2 R, N), for up to R states or adjoints at once; more take new rows): so that a step allocates
-    nothing."""
+    scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
+    (k = 0, 1, 2)."""
 
     fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "columns", "R", "system", "pivots", "element", "basis",
-              "scratch", "gram", "slots_q", "slots_w", "slots_N", "rows_q", "rows_w", "rows_N")
+              "scratch", "gram")
 
 
 for _proxy, _type in ((Vehicle, _VehicleType), (Track, _TrackType), (Work, _WorkType)):
@@ -232,14 +229,11 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
     return vehicle, track, step
 
 
-def work(N: int, W: int, nq: int, rows: int = 1) -> Work:
-    """The Work of N modes, W wheels and nq vehicle DOFs, its rows for up to ``rows`` states at once."""
+def work(N: int, W: int) -> Work:
     arrays = {name: np.zeros((N, W)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi")}
     return Work(**arrays, columns=np.zeros((4, W, N)), R=np.zeros((W, W)), system=np.zeros((W, W)),
                 pivots=np.zeros(W, dtype=np.int64), element=np.full(W, -1), basis=np.zeros((W, 12)),
-                scratch=np.zeros((6, W)), gram=np.zeros((3, W, W)), slots_q=np.zeros((2, nq)),
-                slots_w=np.zeros((3, W)), slots_N=np.zeros((2, N)), rows_q=np.zeros((2 * rows, nq)),
-                rows_w=np.zeros((4 * rows, W)), rows_N=np.zeros((2 * rows, N)))
+                scratch=np.zeros((6, W)), gram=np.zeros((3, W, W)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -271,7 +265,7 @@ class CompiledStepper(StructuredStepper):
         out = {"u": np.empty((rows.size, c.size)), "acc": np.empty((rows.size, c.nq + c.N * rates)),
                "vel": np.empty((rows.size, c.N * rates)), "P": np.empty((rows.size, c.W)), "z": np.empty((rows.size, c.W))}
         u, v, a = u.copy(), v.copy(), a.copy()
-        wk = work(c.N, c.W, c.nq)
+        wk = work(c.N, c.W)
         if c.contact is not None:
             out["delta"] = np.empty((rows.size, c.W))
             status = np.zeros(1, dtype=np.int64)
@@ -607,9 +601,7 @@ def _shapes(x, trk, derivatives, third, wk):
                 c2[w, n] = e00 * a0 + e10 * b0 + e01 * a1 + e11 * b1
             if third:
                 c3[w, n] = 12 * (a0 - a1) / h**3 + 6 * (b0 + b1) / h**2
-    one = wk.scratch[0]
-    for w in range(W):
-        one[w] = 1.0
+    one = np.ones(W)
     _scaled_transpose(c0, one, Phi)
     if derivatives:
         _scaled_transpose(c1, one, dPhi)
@@ -803,12 +795,6 @@ def _operator(x, veh, trk, s, wk, third):
     _lu_factor(system, wk.pivots)
 
 
-@numba.njit(cache=True)
-def _rows(held, count, width):
-    """``count`` rows of ``width`` from the work rows ``held``, or new rows when it holds fewer or other widths."""
-    return held[:count] if count <= held.shape[0] and width == held.shape[1] else np.empty((count, width))
-
-
 @numba.njit(cache=True, fastmath=_FAST)
 def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
     """M mu + C cu of the compatibility step in the slots (f_q, w, b_A) (no loads; b_d = 0), mu and cu the
@@ -820,7 +806,7 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
     for B states at once: u, v, a (B, size), f_q (B, nq), w (B, W), b_A (B, N) (the primal B = 1, the tangent
     directions B = P, so that the products with the shapes are matrix products)."""
     B, N, D = u.shape[0], trk.Lam.size, trk.D
-    modal = _rows(wk.rows_N, 2 * B, N)  # mu_A of each state, then cu_A of each
+    modal = np.empty((2 * B, N))  # mu_A of each state, then cu_A of each
     for b in range(B):
         for n in range(N):
             un, vn, an = u[b, nq + n], v[b, nq + n], a[b, nq + n]
@@ -828,10 +814,9 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
             modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
             b_A[b, n] = modal[b, n] + D[n] * modal[B + b, n]
     W, m, c1 = w.shape[1], veh.m, veh.c1
-    at_wheels = _rows(wk.rows_w, 2 * B, W)  # (Phi^T mu_A, Phi^T cu_A)
+    at_wheels = np.empty((2 * B, W))  # (Phi^T mu_A, Phi^T cu_A)
     _times(modal, wk.Phi, at_wheels, 1.0, 0.0)
-    dof_rows = _rows(wk.rows_q, 2 * B, nq)
-    mu_q, cu_q = dof_rows[:B], dof_rows[B:]
+    mu_q, cu_q = np.empty((B, nq)), np.empty((B, nq))
     for b in range(B):
         for k in range(nq):
             mu_q[b, k] = s.a0 * u[b, k] + s.a2 * v[b, k] + s.a3 * a[b, k]
@@ -866,11 +851,8 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     full = s.e != 0.0
     B, N, W = f_q.shape[0], b_A.shape[1], w.shape[1]
     dofs, wheels, inv_lam, m = veh.dofs, veh.wheels, trk.inv_lam, veh.m
-    y, c, wheel_rows = _rows(wk.rows_q, B, f_q.shape[1]), _rows(wk.rows_N, B, N), _rows(wk.rows_w, 4 * B, W)
-    P_k, Pc, P1c, at = wheel_rows[:B], wheel_rows[B:2 * B], wheel_rows[2 * B:3 * B], wheel_rows[3 * B:]
-    for b in range(B):
-        for j in range(W):
-            P_k[b, j] = w[b, j]
+    y, P_k, c = np.empty(f_q.shape), w.copy(), np.empty(b_A.shape)
+    Pc, P1c, at = np.empty((B, W)), np.empty((B, W)), np.empty((B, W))
     _rows_dot(veh.Sinv, f_q, dofs, dofs, AS_IS, y, 1.0, 0.0)
     _rows_dot(veh.Gq, y, dofs, wheels, TRANSPOSED, P_k, 1.0, 1.0)
     for b in range(B):
@@ -934,10 +916,8 @@ def _step(x, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
     Returns whether the solution is finite. Inlined into its callers (Numba IR): compiled on its own, its
     whole call tree would be optimised once more for it, seconds of the first compilation."""
     N, W, n = trk.Lam.size, x.size, u.size
-    f_q, q, w, b_d, d = wk.slots_q[0:1], wk.slots_q[1:2], wk.slots_w[0:1], wk.slots_w[1:2], wk.slots_w[2:3]
-    b_A, A = wk.slots_N[0:1], wk.slots_N[1:2]
-    for j in range(W):
-        b_d[0, j] = 0.0
+    f_q, w, b_A, b_d = np.empty((1, nq)), np.empty((1, W)), np.empty((1, N)), np.zeros((1, W))
+    q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
     _operator(x, veh, trk, s, wk, third)
     _rhs(veh, trk, s, wk, u.reshape((1, n)), v.reshape((1, n)), a.reshape((1, n)), nq, f_q, w, b_A)
     for k in range(nq):
@@ -971,8 +951,7 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
     K, W = q_bar.shape[0], d_bar.shape[1]
     full = s.e != 0.0
     dofs, wheels = veh.dofs, veh.wheels
-    wheel_rows = _rows(wk.rows_w, 4 * K, W)
-    at_bar, at1_bar, force_bar, t_w = wheel_rows[:K], wheel_rows[K:2 * K], wheel_rows[2 * K:3 * K], wheel_rows[3 * K:]
+    at_bar, at1_bar, force_bar, t_w = np.empty((K, W)), np.empty((K, W)), np.empty((K, W)), np.empty((K, W))
     # q = y + Z (Phi^T c + G0 P) + Zk d + e V Zc (Phi'^T c + G1 P),  A = c + Lambda^-1 Phi P,  d = R P + b_d
     _rows_dot(veh.Z, q_bar, dofs, wheels, TRANSPOSED, at_bar, 1.0, 0.0)
     _times(A_bar, wk.LPhi, force_bar, 1.0, 0.0)
@@ -1019,10 +998,7 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
     for k in range(K):  # c = Lambda^-1 b_A
         for n in range(inv_lam.size):
             bA_bar[k, n] *= inv_lam[n]
-    y_bar = _rows(wk.rows_q, K, q_bar.shape[1])  # P_k = w + Gq^T y, y = S_qq^-1 f_q (S_qq symmetric)
-    for k in range(K):
-        for j in range(q_bar.shape[1]):
-            y_bar[k, j] = q_bar[k, j]
+    y_bar = q_bar.copy()  # P_k = w + Gq^T y, y = S_qq^-1 f_q (S_qq symmetric)
     _rows_dot(veh.Gq, w_bar, dofs, wheels, AS_IS, y_bar, 1.0, 1.0)
     _rows_dot(veh.Sinv, y_bar, dofs, dofs, AS_IS, f_bar, 1.0, 0.0)
 
@@ -1036,22 +1012,21 @@ def _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, lam):
         cu_A = D bA_bar + Phi (c1 w_bar - Cc^T f_bar) + 2 V Phi' (m w_bar) (the full formulation)"""
     K, N, W = f_bar.shape[0], bA_bar.shape[1], w_bar.shape[1]
     dofs, wheels, m, c1, D = veh.dofs, veh.wheels, veh.m, veh.c1, trk.D
-    dof_rows, wheel_rows, modal_rows = _rows(wk.rows_q, 2 * K, nq), _rows(wk.rows_w, 2 * K, W), _rows(wk.rows_N, 2 * K, N)
-    mu_q, cu_q, t_w, m_w, mu_A, cu_A = (dof_rows[:K], dof_rows[K:], wheel_rows[:K], wheel_rows[K:], modal_rows[:K],
-                                        modal_rows[K:])
+    mu_q, cu_q = np.empty((K, nq)), np.empty((K, nq))
     _rows_dot(veh.M, f_bar, dofs, dofs, AS_IS, mu_q, 1.0, 0.0)
     _rows_dot(veh.C, f_bar, dofs, dofs, AS_IS, cu_q, 1.0, 0.0)
     _rows_dot(veh.Cc, w_bar, dofs, wheels, AS_IS, cu_q, -1.0, 1.0)
+    t_w, m_w = np.empty((K, W)), np.empty((K, W))
     _rows_dot(veh.Cc, f_bar, dofs, wheels, TRANSPOSED, t_w, -1.0, 0.0)
     for k in range(K):
         for j in range(W):
             m_w[k, j] = m[j] * w_bar[k, j]
             t_w[k, j] += c1[j] * w_bar[k, j]
+    mu_A, cu_A = bA_bar.copy(), np.empty((K, N))
+    _times_T(m_w, wk.Phi, mu_A, 1.0, 1.0)
     for k in range(K):
         for n in range(N):
-            mu_A[k, n] = bA_bar[k, n]
             cu_A[k, n] = D[n] * bA_bar[k, n]
-    _times_T(m_w, wk.Phi, mu_A, 1.0, 1.0)
     _times_T(t_w, wk.Phi, cu_A, 1.0, 1.0)
     if s.e != 0.0:
         _times_T(m_w, wk.dPhi, cu_A, 2.0 * s.V, 1.0)

@@ -237,10 +237,9 @@ class Sweeps:
         return self.sc.following.crossing(old, new)
 
     def _work(self):
-        """The compiled step's Work, with rows for all tangents (forward) or adjoints (reverse) at once."""
         from runtime.compiled import work
 
-        return work(self.coupling.N, self.coupling.W, self.coupling.nq, max(len(self.params), len(self.entries)))
+        return work(self.coupling.N, self.coupling.W)
 
     def _inputs(self, steps: np.ndarray):
         """The irregularity at the wheels (r, r', r'', r''') and the state-free loads of the steps ``steps``."""
@@ -660,7 +659,7 @@ def _probes(sc, coupling, dirs, track):
 
     x = np.asarray(sc.probes, dtype=float) - coupling.origin  # track coordinates
     n = x.size
-    wk = compiled.work(coupling.N, max(n, 1), coupling.nq)
+    wk = compiled.work(coupling.N, max(n, 1))
     if n:
         compiled._shapes(x, track, True, False, wk)
     Phi, dPhi = wk.Phi[:, :n].copy(), wk.dPhi[:, :n].copy()

@@ -483,7 +483,7 @@ def test_gram_matrices_from_the_table_equal_the_modal_sums(length, modes):
                             track={"length": length, "modes": modes}))
     coupling, newmark = build(sc)
     stepper = compiled.CompiledStepper(coupling, newmark)
-    wk, x0 = compiled.work(coupling.N, coupling.W, coupling.nq), stepper.vehicle.x0
+    wk, x0 = compiled.work(coupling.N, coupling.W), stepper.vehicle.x0
     errors, scales = np.zeros(3), np.zeros(3)
     for shift in np.concatenate([np.linspace(-40.0, length + 10.0, 23), -x0, length - x0]):
         x = x0 + shift  # the wheels move together (the difference terms are constants of the run)

@@ -500,7 +500,7 @@ def test_gram_matrices_from_the_rail_flexibility_equal_the_modal_sums(tmp_path, 
     coupling, newmark = build(sc)
     stepper = compiled.CompiledStepper(coupling, newmark)
     x = np.concatenate([[-1.0, 0.0, 1e-3, 10.0, 29.999, 30.0, 31.0], np.random.default_rng(0).uniform(0.0, 30.0, 9)])
-    wk = compiled.work(coupling.N, x.size, coupling.nq)
+    wk = compiled.work(coupling.N, x.size)
     compiled._at_positions(x, stepper.track, stepper.step_constants, wk, True, False)
     for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
         exact = shapes.T @ wk.LPhi
