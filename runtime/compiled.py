@@ -35,6 +35,7 @@ rather than literal flags where a flag would compile a version per value, and in
 
 from __future__ import annotations
 
+import contextlib
 from collections import namedtuple
 from dataclasses import dataclass
 
@@ -45,7 +46,7 @@ from numba.core import types
 from numba.experimental import structref
 
 from modelgen.errors import SimulationError
-from runtime.compiling import first_call
+from runtime.compiling import alongside, first_call
 from runtime.contact import MAX_ITERATIONS, backward, cholesky, forward, solve_compression
 from runtime.coupling import StructuredStepper, contact_tolerance
 
@@ -283,12 +284,35 @@ class CompiledStepper(StructuredStepper):
             load_q = np.ascontiguousarray(r @ tr.Kc.T + V * (dr @ tr.Cc.T))
             load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
                                           - V**2 * tr.wheel_mass * ddr)
-            with first_call((_advance,), "the stepper"):
+            with first_call((_advance,), "the stepper") as compiles, \
+                    (_compiled_on_two_cores(self.vehicle, self.track, self.step_constants, wk) if compiles
+                     else contextlib.nullcontext()):
                 failed = _advance(times, r, dr, ddr, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
                                   self.step_constants, wk, rows, out["u"], out["acc"], out["vel"], out["P"], out["z"])
         if failed >= 0:
             out = {key: value[rows < failed] for key, value in out.items()}
         return u, v, a, out, failed
+
+
+@contextlib.contextmanager
+def _compiled_on_two_cores(veh, trk, s, wk):
+    """Around the first call of _advance on an install: a second process compiles _rhs and _solve, and caches
+    them, while this one compiles _wheels and _newmark_update and then the rest of _advance's tree, _operator's
+    first, by which time _rhs and _solve are on disk to load (runtime.compiling.alongside; about 0.6 of the
+    compile time on one core). The signatures are the ones _advance's compilation asks for: the step's rows
+    and slots are C-contiguous arrays, its counts int64."""
+    vec, rows, count = types.float64[::1], types.float64[:, ::1], types.int64
+    vehicle, track, step, work = (numba.typeof(x) for x in (veh, trk, s, wk))
+    structs = (vehicle, track, step, work)
+
+    def rhs_and_solve():
+        _rhs.compile(structs + (rows,) * 3 + (count,) + (rows,) * 3)
+        _solve.compile(structs + (rows,) * 8)
+
+    with alongside(rhs_and_solve):
+        _wheels.compile((vehicle, step, vec, vec, count, rows) + (vec,) * 8)
+        _newmark_update.compile((vec,) * 4 + (count, step))
+        yield
 
 
 def _offsets(names) -> np.ndarray:

@@ -4,13 +4,17 @@
 :func:`first_call` wraps such a call. When Numba has no cached build of the function, a one-line notice names
 what compiles and how long it took the last time on this machine; the time it takes is kept in
 ``$VTSGEN_CACHE/compile_times.json`` for the next notice (a fresh install, a new Python or a change of the
-source compile again).
+source compile again). :func:`alongside` lets a second core compile part of a call tree meanwhile.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
+import signal
+import sys
+import warnings
 from pathlib import Path
 
 from numba.core import event
@@ -34,11 +38,40 @@ def _cached(dispatcher) -> bool:
 
 
 @contextlib.contextmanager
+def alongside(compile_part):
+    """``compile_part()`` in a forked process while the body runs here: Numba compiles part of a call tree
+    there and caches it on disk, where this process's compilation of the rest of the tree finds it when it
+    gets there, so that a first run compiles on two cores. Nothing here depends on it: a function that the
+    other process has not cached by the time it is needed is compiled here too (the same code, the same
+    cache entry). On Linux only (fork); elsewhere the body runs alone. The process is ended with the body."""
+    if not sys.platform.startswith("linux"):
+        yield
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # Python 3.12+: fork of a threaded process (BLAS)
+        pid = os.fork()
+    if pid == 0:  # the other process: compile, and leave without the parent's exit handlers and buffers
+        code = 1
+        try:
+            compile_part()
+            code = 0
+        finally:
+            os._exit(code)
+    try:
+        yield
+    except BaseException:
+        os.kill(pid, signal.SIGTERM)
+        raise
+    finally:
+        os.waitpid(pid, 0)
+
+
+@contextlib.contextmanager
 def first_call(dispatchers, what: str):
     """Around a call of the compiled functions ``dispatchers`` (a tuple): the notice when one of them compiles,
-    and the compile time recorded."""
+    and the compile time recorded; yields whether it compiles."""
     if all(_cached(d) for d in dispatchers):
-        yield
+        yield False
         return
     path = times_path()
     try:
@@ -58,4 +91,4 @@ def first_call(dispatchers, what: str):
                 tmp.write_text(json.dumps({**times, what: round(seconds, 1)}, indent=1, sort_keys=True) + "\n")
 
     with event.install_timer("numba:compile", record):
-        yield
+        yield True

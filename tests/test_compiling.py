@@ -48,3 +48,35 @@ def test_a_bar_shows_no_rate_until_it_has_moved_twice(monkeypatch, capsys):
         assert "step/s" not in str(bar) and "<" not in str(bar)
         bar.update(10)
         assert "step/s" in str(bar)
+
+
+STEPPER = textwrap.dedent("""
+    import hashlib, sys
+    import runtime
+    from runtime import compiled, scenario
+    sc = scenario.load({scenario!r}).replaced({{"solver.duration": 0.02}})
+    ds = runtime.simulate(sc, progress=False)
+    print(hashlib.sha256(ds.wheel_load.values.tobytes() + ds.carbody_acceleration.values.tobytes()).hexdigest())
+    print(" ".join(str(len(f._cache._cache_file._load_index())) for f in (compiled._rhs, compiled._solve)))
+    print(sum(compiled._rhs._cache_hits.values()))
+""")
+
+
+def test_the_first_run_compiles_on_two_cores_what_the_stepper_then_loads(tmp_path):
+    """A first run (an empty Numba cache) compiles _rhs and _solve in a second process (runtime.compiling.alongside)
+    with the signatures that _advance's compilation asks for: each has one entry in the cache, not a second one
+    compiled where the first did not fit, and _advance's compilation loads _rhs from there (the second process
+    has it long before _operator's tree is done here). The results equal a run with everything cached, to the
+    bit."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
+    script = STEPPER.format(scenario=str(root / "examples" / "harmonic_beam.toml"))
+    runs = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=root)
+            for _ in range(2)]  # the first compiles, the second loads
+    for done in runs:
+        assert done.returncode == 0, done.stderr
+    (first, entries, loaded), (again, _, _) = (done.stdout.split("\n")[:3] for done in runs)
+    assert entries == "1 1" and loaded == "1"
+    assert first == again
