@@ -312,7 +312,7 @@ def format_table(result: dict, peaks: dict | None = None) -> str:
             "none" if best is None else f"iteration {best['iteration']}, objective {best['objective']:.6g}, "
             + ", ".join(f"{k} = {v:.6g}" for k, v in best["parameters"].items())))
     if peaks:
-        lines.append("  at the optimum (its own simulation): " + ", ".join(f"{k} {v:.4g}" for k, v in peaks.items()))
+        lines.append(f"  at the {last} (its own simulation): " + ", ".join(f"{k} {v:.4g}" for k, v in peaks.items()))
     return "\n".join(lines)
 
 
