@@ -49,6 +49,7 @@ def bar(total: int, unit: str, desc: str | None = None):
 
     class Bar(tqdm):
         moves = 0
+        monitor_interval = 0  # no monitor thread (a run forks a compiling process only when it has no other thread)
 
         def update(self, n=1):
             self.moves += 1

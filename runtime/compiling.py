@@ -14,6 +14,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 
@@ -43,12 +44,15 @@ def alongside(compile_part):
     there and caches it on disk, where this process's compilation of the rest of the tree finds it when it
     gets there, so that a first run compiles on two cores. Nothing here depends on it: a function that the
     other process has not cached by the time it is needed is compiled here too (the same code, the same
-    cache entry). On Linux only (fork); elsewhere the body runs alone. The process is ended with the body."""
-    if not sys.platform.startswith("linux"):
+    cache entry; Numba writes its cache files whole, by renaming), and the other process is ended with the
+    body, whatever it is doing then. Only on Linux (fork), and only from a process with no other Python
+    thread (a Dask worker has several: a lock one of them held would stay held in the fork); elsewhere the
+    body runs alone."""
+    if not sys.platform.startswith("linux") or threading.active_count() > 1:
         yield
         return
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # Python 3.12+: fork of a threaded process (BLAS)
+        warnings.simplefilter("ignore", DeprecationWarning)  # Python 3.12+: fork of a process with BLAS threads
         pid = os.fork()
     if pid == 0:  # the other process: compile, and leave without the parent's exit handlers and buffers
         code = 1
@@ -59,10 +63,8 @@ def alongside(compile_part):
             os._exit(code)
     try:
         yield
-    except BaseException:
-        os.kill(pid, signal.SIGTERM)
-        raise
     finally:
+        os.kill(pid, signal.SIGTERM)
         os.waitpid(pid, 0)
 
 
