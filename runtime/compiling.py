@@ -44,8 +44,8 @@ def alongside(compile_part):
     there and caches it on disk, where this process's compilation of the rest of the tree finds it when it
     gets there, so that a first run compiles on two cores. Nothing here depends on it: a function that the
     other process has not cached by the time it is needed is compiled here too (the same code, the same
-    cache entry; Numba writes its cache files whole, by renaming), and the other process is ended with the
-    body, whatever it is doing then. Only on Linux (fork), and only from a process with no other Python
+    cache entry; Numba writes its cache files whole, by renaming), and the other process is killed when the
+    body ends, whatever it is doing then. Only on Linux (fork), and only from a process with no other Python
     thread (a Dask worker has several: a lock one of them held would stay held in the fork); elsewhere the
     body runs alone."""
     if not sys.platform.startswith("linux") or threading.active_count() > 1:
@@ -55,6 +55,8 @@ def alongside(compile_part):
         warnings.simplefilter("ignore", DeprecationWarning)  # Python 3.12+: fork of a process with BLAS threads
         pid = os.fork()
     if pid == 0:  # the other process: compile, and leave without the parent's exit handlers and buffers
+        for number in (signal.SIGINT, signal.SIGTERM):  # nor its signal handlers: Ctrl-C simply ends it
+            signal.signal(number, signal.SIG_DFL)
         code = 1
         try:
             compile_part()
@@ -64,7 +66,7 @@ def alongside(compile_part):
     try:
         yield
     finally:
-        os.kill(pid, signal.SIGTERM)
+        os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
 
 
