@@ -29,6 +29,9 @@ class InputError(ValueError):
         self.problems = list(problems)
         super().__init__("\n".join(p.render(source) for p in self.problems))
 
+    def __reduce__(self):  # pickled as its source and problems (a process pool hands it back to the caller)
+        return type(self), (self.source, self.problems)
+
 
 class Collector:
     """Gathers problems while a whole input is checked, then raises them together.

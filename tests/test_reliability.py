@@ -630,3 +630,18 @@ def test_a_long_run_states_its_estimate_before_it_starts(tmp_path, monkeypatch):
     run = vtsgen("simulate", path, "--out", tmp_path / "r.nc")
     assert run.returncode == 130
     assert "vtsgen simulate: about 1e+07 steps x" in run.stderr and "min" in run.stderr and "records about" in run.stderr
+
+
+def test_bad_input_crosses_a_process_pool_whole():
+    """An InputError raised in a worker of a process pool reaches the caller with its source, its problems and
+    its message (pickled by them, not by the message, which its constructor does not take)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1) as pool:
+        future = pool.submit(scenario.load, {"train": {"vehicles": ["no_such_car"], "speed_kmh": 100.0}})
+        with pytest.raises(InputError) as raised:
+            future.result()
+    with pytest.raises(InputError) as expected:
+        scenario.load({"train": {"vehicles": ["no_such_car"], "speed_kmh": 100.0}})
+    assert raised.value.source == expected.value.source and str(raised.value) == str(expected.value)
+    assert raised.value.problems == expected.value.problems and "Fix:" in str(raised.value)
