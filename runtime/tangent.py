@@ -233,10 +233,10 @@ def _probe_residual_derivative(x, dx, trk, probes, dirs, j, S_p, dR_p):
 @numba.njit(cache=True, fastmath=_FAST)
 def _loaded_modes(x, wk, P, shapes, loaded):
     """What the directions' modal loads dPhi P share: loaded = (Phi P, Phi' P, Phi' (x P))."""
-    loaded[0] = np.dot(wk.Phi, P)
+    np.dot(wk.Phi, P, loaded[0])
     if shapes:
-        loaded[1] = np.dot(wk.dPhi, P)
-        loaded[2] = np.dot(wk.dPhi, x * P)
+        np.dot(wk.dPhi, P, loaded[1])
+        np.dot(wk.dPhi, x * P, loaded[2])
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -319,7 +319,7 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
     L_d[:] = 0.0
     if s.correction and (moves or dirs.table[j]):
         _residual_derivative(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
-        L_d[:] = np.dot(dR, P)
+        np.dot(dR, P, L_d)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -335,7 +335,9 @@ def _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y):
     for w in range(W):
         y[nv + w] = (veh.Ps[w] - P[w]) / veh.Ps[w]
     if probes.x.size:
-        y[nv + W:] = np.dot(u[nq:nq + N], probes.Phi) + np.dot(R_p, P)
+        rail, residual = np.dot(u[nq:nq + N], probes.Phi), np.dot(R_p, P)
+        for k in range(rail.size):
+            y[nv + W + k] = rail[k] + residual[k]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -396,23 +398,29 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
 def _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY):
     """dY (P, ny) of every direction at a state: from its tangent (du, da) and dP (P, W), the tangent of the
     wheel forces, and the direct terms (the static loads' and the probes' shapes and residual)."""
-    nv, W, N = carbody.size, P.size, probes.Phi.shape[0]
-    for k in range(nv):
-        dY[:, k] = da[:, carbody[k]]
-    dY[:, nv:nv + W] = -dP / veh.Ps
-    if probes.x.size:
-        rail = _rows_times(du[:, nq:nq + N], probes.Phi) + _rows_times(dP, R_p.T)
+    nv, W, N, n_p = carbody.size, P.size, probes.Phi.shape[0], probes.x.size
+    for j in range(du.shape[0]):  # loops, not assignments of arrays to slices (compile time: compiled.py's note)
+        for k in range(nv):
+            dY[j, k] = da[j, carbody[k]]
+        for w in range(W):
+            dY[j, nv + w] = -dP[j, w] / veh.Ps[w]
+    rail = _rows_times(du[:, nq:nq + N], probes.Phi) + _rows_times(dP, R_p.T) if n_p else np.zeros((du.shape[0], 0))
     x, dR_p = veh.x0 + s.V * t, np.empty(R_p.shape)
     for j in range(du.shape[0]):
         if dirs.vehicle[j]:
-            dY[j, nv:nv + W] += P * dirs.dPs[j] / veh.Ps**2
-        if probes.x.size and (dirs.shape[j, 0] != 0.0 or dirs.shape[j, 2] != 0.0):
-            rail[j] += np.dot(u[nq:nq + N], probes.dPhi[j])
-        if probes.x.size and s.correction and (_moves(dirs, j) or dirs.table[j]):
+            for w in range(W):
+                dY[j, nv + w] += P[w] * dirs.dPs[j, w] / veh.Ps[w] ** 2
+        if n_p and (dirs.shape[j, 0] != 0.0 or dirs.shape[j, 2] != 0.0):
+            shape_term = np.dot(u[nq:nq + N], probes.dPhi[j])
+            for k in range(n_p):
+                rail[j, k] += shape_term[k]
+        if n_p and s.correction and (_moves(dirs, j) or dirs.table[j]):
             _probe_residual_derivative(x, dirs.dx0[j] + t * dirs.dV[j], trk, probes, dirs, j, S_p, dR_p)
-            rail[j] += np.dot(dR_p, P)
-    if probes.x.size:
-        dY[:, nv + W:] = rail
+            residual_term = np.dot(dR_p, P)
+            for k in range(n_p):
+                rail[j, k] += residual_term[k]
+        for k in range(n_p):
+            dY[j, nv + W + k] = rail[j, k]
 
 
 @numba.njit(cache=True)
@@ -430,7 +438,8 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
     for j in range(du.shape[0]):  # dP: the tangent's wheel forces (compiled._wheels, linear) and the direct dP
         _at_wheels(wk, du[j], dv[j], da[j], nq, s.e != 0.0, False, prod)
         _wheels(veh, s, du[j], dv[j], nq, prod, zero, zero, zero, zero, z, zd, zdd, dP[j])
-        dP[j] += loads[j, nq:nq + W]
+        for w in range(W):
+            dP[j, w] += loads[j, nq + w]
     _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
 
 
@@ -451,7 +460,8 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         if states.shape[0] == times.size:
-            states[i, 0], states[i, 1], states[i, 2] = u, v, a
+            for k in range(u.size):
+                states[i, 0, k], states[i, 1, k], states[i, 2, k] = u[k], v[k], a[k]
         if row < rows.size and rows[row] == i:
             _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
             _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
@@ -511,13 +521,22 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
             _sums(window[row], y, square)
         if Pn:  # every direction's step at once, with the same operator
             _rhs(veh, trk, s, wk, du, dv, da, nq, f_q, w, b_A)
-            f_q += loads[:, :nq]
-            w += loads[:, nq:nq + W]
-            b_A += loads[:, nq + W:nq + W + N]
-            b_d[:] = loads[:, nq + W + N:]
+            for j in range(Pn):  # loops, not assignments of arrays to slices
+                for k in range(nq):
+                    f_q[j, k] += loads[j, k]
+                for k in range(W):
+                    w[j, k] += loads[j, nq + k]
+                    b_d[j, k] = loads[j, nq + W + N + k]
+                for k in range(N):
+                    b_A[j, k] += loads[j, nq + W + k]
             _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, dP)
         for j in range(Pn):
-            new[:nq], new[nq:nq + N], new[nq + N:] = q[j], A[j], d[j]
+            for k in range(nq):
+                new[k] = q[j, k]
+            for k in range(N):
+                new[nq + k] = A[j, k]
+            for k in range(W):
+                new[nq + N + k] = d[j, k]
             _newmark_update(du[j], dv[j], da[j], new, nq + N, s)
         if recorded:
             _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
@@ -796,7 +815,8 @@ def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s,
             if u[n + w] <= 0.0:
                 status[1] += 1
         if states.shape[0] == times.size:
-            states[i, 0], states[i, 1], states[i, 2] = u, v, a
+            for k in range(u.size):
+                states[i, 0, k], states[i, 1, k], states[i, 2, k] = u[k], v[k], a[k]
         if row < rows.size and rows[row] == i:
             _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1
