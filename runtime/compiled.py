@@ -46,7 +46,7 @@ from numba.core import types
 from numba.experimental import structref
 
 from modelgen.errors import SimulationError
-from runtime.compiling import alongside, first_call
+from runtime.compiling import alongside, drop_stale_builds, first_call
 from runtime.contact import MAX_ITERATIONS, backward, cholesky, forward, solve_compression
 from runtime.coupling import StructuredStepper, contact_tolerance
 
@@ -1285,3 +1285,7 @@ def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows,
             out_delta[row] = u[n:]
             row += 1
     return -1
+
+
+with contextlib.suppress(AttributeError):  # the cached builds of all three kernel modules match their sources
+    drop_stale_builds(_advance._cache._cache_path)  # (another Numba without this attribute: its cache as it is)

@@ -4,12 +4,14 @@
 :func:`first_call` wraps such a call. When Numba has no cached build of the function, a one-line notice names
 what compiles and how long it took the last time on this machine; the time it takes is kept in
 ``$VTSGEN_CACHE/compile_times.json`` for the next notice (a fresh install, a new Python or a change of the
-source compile again). :func:`alongside` lets a second core compile part of a call tree meanwhile.
+source compile again). :func:`alongside` lets a second core compile part of a call tree meanwhile, and
+:func:`drop_stale_builds` keeps the cache from running a kernel built from another version of the sources.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import signal
@@ -22,6 +24,32 @@ from numba.core import event
 
 from modelgen import progress
 from modelgen.atomic import atomic_path
+
+
+KERNELS = ("compiled.py", "tangent.py", "contact.py")  # runtime's modules of compiled functions that call each other
+
+
+def drop_stale_builds(folder) -> None:
+    """Removes the cached builds of the KERNELS modules from Numba's cache ``folder`` when their sources are not
+    the ones they were built from. Numba keys a cached build by its own file's time stamp only, while a build
+    holds the functions it calls from the other files (tangent.py's hold compiled.py's and contact.py's): after
+    a change of compiled.py alone (an editable install that pulls a commit), tangent.py's old builds would still
+    load, and run the old step. The folder keeps the SHA-256 of the three sources; where it differs, their
+    builds go and compile again. A folder that cannot be written is left as it is (a read-only install changes
+    only with a new install, which compiles anew)."""
+    here, folder = Path(__file__).parent, Path(folder)
+    digest = hashlib.sha256(b"".join((here / name).read_bytes() for name in KERNELS)).hexdigest()
+    stamp = folder / "kernels.sha256"
+    with contextlib.suppress(OSError):
+        if stamp.read_text() == digest:
+            return
+    with contextlib.suppress(OSError):
+        for name in KERNELS:
+            for build in folder.glob(f"{Path(name).stem}.*.nb[ic]"):
+                build.unlink(missing_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(stamp) as tmp:
+            tmp.write_text(digest)
 
 
 def times_path() -> Path:

@@ -2,6 +2,7 @@
 this machine, nothing once it is cached; a progress bar without a rate or a time left until it has moved twice."""
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 import textwrap
@@ -68,7 +69,6 @@ def test_the_first_run_compiles_on_two_cores_what_the_stepper_then_loads(tmp_pat
     compiled where the first did not fit, and _advance's compilation loads _rhs from there (the second process
     has it long before _operator's tree is done here). The results equal a run with everything cached, to the
     bit."""
-    from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
@@ -80,3 +80,29 @@ def test_the_first_run_compiles_on_two_cores_what_the_stepper_then_loads(tmp_pat
     (first, entries, loaded), (again, _, _) = (done.stdout.split("\n")[:3] for done in runs)
     assert entries == "1 1" and loaded == "1"
     assert first == again
+
+
+def test_builds_of_other_sources_are_dropped(tmp_path):
+    """Numba keys a cached build by its own file only; tangent.py's builds hold compiled.py's functions. The cache
+    keeps the SHA-256 of the kernel sources (runtime.compiling.drop_stale_builds): where it differs, the kernel
+    modules' builds go (a build of tangent.py after a change of compiled.py alone); where it matches, they stay."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
+    script = "import runtime.compiled as c; print(c._advance._cache._cache_path)"
+
+    def imported() -> Path:
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
+        assert done.returncode == 0, done.stderr
+        return Path(done.stdout.strip())
+
+    folder = imported()
+    stamp = (folder / "kernels.sha256").read_text()
+    builds = [folder / "tangent.forward-1.py311.nbi", folder / "compiled._step-2.py311.1.nbc"]
+    other = folder / "sweep.kernel-3.py311.nbi"  # not a kernel module's
+    for path in [*builds, other]:
+        path.write_bytes(b"a build")
+    imported()
+    assert all(path.exists() for path in [*builds, other])  # the sources match: nothing goes
+    (folder / "kernels.sha256").write_text("the sources of another version")
+    imported()
+    assert not any(path.exists() for path in builds) and other.exists()
+    assert (folder / "kernels.sha256").read_text() == stamp
