@@ -344,19 +344,26 @@ def _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y):
 def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
     """The transpose of the state-linear part of compiled._wheels' P: adds P_bar's adjoint to the state's."""
     N, W = wk.Phi.shape
-    t_q = np.empty(nq)
+    t_q, t_u = np.empty(nq), np.empty(nq)
     _block_dot(veh.Kc, P_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-    u_bar[:nq] += t_q
-    _block_dot(veh.Cc, P_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-    v_bar[:nq] += t_q
+    _block_dot(veh.Cc, P_bar, t_u, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
+    for k in range(nq):  # loops, not assignments of arrays to slices (compile time: compiled.py's note)
+        u_bar[k] += t_q[k]
+        v_bar[k] += t_u[k]
     z_bar, zd_bar, zdd_bar = -veh.k1 * P_bar, -veh.c1 * P_bar, -veh.m * P_bar
-    u_bar[nq:nq + N] += np.dot(wk.Phi, z_bar)
-    u_bar[nq + N:] += z_bar
-    v_bar[nq:nq + N] += np.dot(wk.Phi, zd_bar)
-    a_bar[nq:nq + N] += np.dot(wk.Phi, zdd_bar)
+    z_A, zd_A, zdd_A = np.dot(wk.Phi, z_bar), np.dot(wk.Phi, zd_bar), np.dot(wk.Phi, zdd_bar)
+    for n in range(N):
+        u_bar[nq + n] += z_A[n]
+        v_bar[nq + n] += zd_A[n]
+        a_bar[nq + n] += zdd_A[n]
+    for w in range(W):
+        u_bar[nq + N + w] += z_bar[w]
     if s.e != 0.0:
-        u_bar[nq:nq + N] += s.V * np.dot(wk.dPhi, zd_bar) + s.V * s.V * np.dot(wk.ddPhi, zdd_bar)
-        v_bar[nq:nq + N] += 2 * s.V * np.dot(wk.dPhi, zdd_bar)
+        u_A = s.V * np.dot(wk.dPhi, zd_bar) + s.V * s.V * np.dot(wk.ddPhi, zdd_bar)
+        v_A = 2 * s.V * np.dot(wk.dPhi, zdd_bar)
+        for n in range(N):
+            u_bar[nq + n] += u_A[n]
+            v_bar[nq + n] += v_A[n]
 
 
 # --- the sweeps ------------------------------------------------------------------------------------
@@ -566,8 +573,10 @@ def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loa
                 grad[j] += g * P[w] * dPs[j, w] / veh.Ps[w] ** 2
     else:
         p = entry - nv - W
-        u_bar[nq:nq + N] += g * np.ascontiguousarray(probes.Phi[:, p])
-        P_bar[:] = g * R_p[p]
+        for n in range(N):  # loops, not assignments of arrays to slices (compile time: compiled.py's note)
+            u_bar[nq + n] += g * probes.Phi[n, p]
+        for w in range(W):
+            P_bar[w] = g * R_p[p, w]
         dR_p = np.empty(R_p.shape)
         probe_dPhi, dx0, dV = probes.dPhi, dirs.dx0, dirs.dV
         for j in range(grad.size):
@@ -626,7 +635,12 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
                                   P, loads, nq, R_p, S_p, ub, ab, grad[k])
                 _wheels_T(veh, s, wk, nq, P_bar, ub, vb, ab)
             _newmark_T(ub, vb, ab, n_dyn, s, new_bar)
-            q_bar[k], A_bar[k], d_bar[k] = new_bar[:nq], new_bar[nq:n_dyn], new_bar[n_dyn:]
+            for m in range(nq):
+                q_bar[k, m] = new_bar[m]
+            for m in range(N):
+                A_bar[k, m] = new_bar[nq + m]
+            for m in range(W):
+                d_bar[k, m] = new_bar[n_dyn + m]
         _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
         for k in range(K):
             for j in range(Pn):
