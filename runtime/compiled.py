@@ -298,8 +298,8 @@ class CompiledStepper(StructuredStepper):
 def _compiled_on_two_cores(veh, trk, s, wk):
     """Around the first call of _advance on an install: a second process compiles _rhs and _solve, and caches
     them, while this one compiles _wheels and _newmark_update and then the rest of _advance's tree, _operator's
-    first, by which time _rhs and _solve are on disk to load (runtime.compiling.alongside; about 0.6 of the
-    compile time on one core). The signatures are the ones _advance's compilation asks for: the step's rows
+    first, by which time _rhs and _solve are on disk to load (runtime.compiling.alongside; 0.8-0.9 of the
+    compile time on one core, as measured on a 2-vCPU machine). The signatures are the ones _advance's compilation asks for: the step's rows
     and slots are C-contiguous arrays, its counts int64."""
     vec, rows, count = types.float64[::1], types.float64[:, ::1], types.int64
     vehicle, track, step, work = (numba.typeof(x) for x in (veh, trk, s, wk))
