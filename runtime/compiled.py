@@ -296,22 +296,27 @@ class CompiledStepper(StructuredStepper):
 
 @contextlib.contextmanager
 def _compiled_on_two_cores(veh, trk, s, wk):
-    """Around the first call of _advance on an install: a second process compiles _rhs and _solve, and caches
-    them, while this one compiles _wheels and _newmark_update and then the rest of _advance's tree, _operator's
-    first, by which time _rhs and _solve are on disk to load (runtime.compiling.alongside; 0.8-0.9 of the
-    compile time on one core, as measured on a 2-vCPU machine). The signatures are the ones _advance's compilation asks for: the step's rows
-    and slots are C-contiguous arrays, its counts int64."""
-    vec, rows, count = types.float64[::1], types.float64[:, ::1], types.int64
+    """Around the first call of _advance on an install: a second process compiles _operator and _at_wheels,
+    and caches them, while this one compiles _wheels, _newmark_update, _rhs and _solve and then _advance
+    itself, with the other two loaded from the cache once that process has ended (runtime.compiling.alongside).
+    The halves take about as long; _advance's own compilation, last, stays serial: LLVM optimises and emits
+    its whole call tree once more (0.8 of the compile time of the split before, _rhs and _solve in the other
+    process, on a 2-vCPU machine). The signatures are the ones _advance's compilation asks for: the step's rows and slots
+    are C-contiguous arrays, its counts int64, the literal flags False."""
+    vec, rows, count, false = types.float64[::1], types.float64[:, ::1], types.int64, types.literal(False)
     vehicle, track, step, work = (numba.typeof(x) for x in (veh, trk, s, wk))
     structs = (vehicle, track, step, work)
 
-    def rhs_and_solve():
-        _rhs.compile(structs + (rows,) * 3 + (count,) + (rows,) * 3)
-        _solve.compile(structs + (rows,) * 8)
+    def operator_and_wheel_states():
+        _operator.compile((vec,) + structs + (false,))
+        _at_wheels.compile((work,) + (vec,) * 3 + (count, types.boolean, false, rows))
 
-    with alongside(rhs_and_solve):
+    with alongside(operator_and_wheel_states) as wait:
         _wheels.compile((vehicle, step, vec, vec, count, rows) + (vec,) * 8)
         _newmark_update.compile((vec,) * 4 + (count, step))
+        _rhs.compile(structs + (rows,) * 3 + (count,) + (rows,) * 3)
+        _solve.compile(structs + (rows,) * 8)
+        wait()
         yield
 
 

@@ -69,15 +69,15 @@ def _cached(dispatcher) -> bool:
 @contextlib.contextmanager
 def alongside(compile_part):
     """``compile_part()`` in a forked process while the body runs here: Numba compiles part of a call tree
-    there and caches it on disk, where this process's compilation of the rest of the tree finds it when it
-    gets there, so that a first run compiles on two cores. Nothing here depends on it: a function that the
-    other process has not cached by the time it is needed is compiled here too (the same code, the same
-    cache entry; Numba writes its cache files whole, by renaming), and the other process is killed when the
-    body ends, whatever it is doing then. Only on Linux (fork), and only from a process with no other Python
-    thread (a Dask worker has several: a lock one of them held would stay held in the fork); elsewhere the
-    body runs alone."""
+    there and caches it on disk, where this process's compilation of the rest of the tree finds it, so that a
+    first run compiles on two cores. Yields ``wait()``, which waits for the other process to end: call it
+    where the body needs that part, rather than compile the same code twice. Nothing depends on the other
+    process: a function it has not cached is compiled here too (the same code, the same cache entry; Numba
+    writes its cache files whole, by renaming), and it is killed when the body ends, whatever it is doing
+    then. Only on Linux (fork), and only from a process with no other Python thread (a Dask worker has
+    several: a lock one of them held would stay held in the fork); elsewhere the body runs alone."""
     if not sys.platform.startswith("linux") or threading.active_count() > 1:
-        yield
+        yield lambda: None
         return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # Python 3.12+: fork of a process with BLAS threads
@@ -91,11 +91,20 @@ def alongside(compile_part):
             code = 0
         finally:
             os._exit(code)
+    running = True
+
+    def wait() -> None:
+        nonlocal running
+        if running:
+            os.waitpid(pid, 0)
+            running = False
+
     try:
-        yield
+        yield wait
     finally:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
+        if running:
+            os.kill(pid, signal.SIGKILL)
+            wait()
 
 
 @contextlib.contextmanager
