@@ -287,7 +287,7 @@ class CompiledStepper(StructuredStepper):
             with first_call((_advance,), "the stepper") as compiles, \
                     (_compiled_on_two_cores(self.vehicle, self.track, self.step_constants, wk) if compiles
                      else contextlib.nullcontext()):
-                failed = _advance(times, r, dr, ddr, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
+                failed = _advance(times, r, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
                                   self.step_constants, wk, rows, out["u"], out["acc"], out["vel"], out["P"], out["z"])
         if failed >= 0:
             out = {key: value[rows < failed] for key, value in out.items()}
@@ -296,26 +296,21 @@ class CompiledStepper(StructuredStepper):
 
 @contextlib.contextmanager
 def _compiled_on_two_cores(veh, trk, s, wk):
-    """Around the first call of _advance on an install: a second process compiles _operator and _at_wheels,
-    and caches them, while this one compiles _wheels, _newmark_update, _rhs and _solve and then _advance
-    itself, with the other two loaded from the cache once that process has ended (runtime.compiling.alongside).
-    The halves take about as long; _advance's own compilation, last, stays serial: LLVM optimises and emits
-    its whole call tree once more (0.8 of the compile time of the split before, _rhs and _solve in the other
-    process, on a 2-vCPU machine). The signatures are the ones _advance's compilation asks for: the step's rows and slots
-    are C-contiguous arrays, its counts int64, the literal flags False."""
-    vec, rows, count, false = types.float64[::1], types.float64[:, ::1], types.int64, types.literal(False)
+    """Around the first call of _advance on an install: a second process compiles _operator, and caches it,
+    while this one compiles _rhs, _solve, _newmark_update and _mode_sum and then _advance itself, with
+    _operator loaded from the cache once that process has ended (runtime.compiling.alongside). The halves take
+    about as long; _advance's own compilation, last, stays serial: LLVM optimises and emits its whole call
+    tree once more. The signatures are the ones _advance's compilation asks for: the step's rows and slots are
+    C-contiguous arrays, its counts int64, _step's ``third`` the literal False."""
+    vec, rows, count = types.float64[::1], types.float64[:, ::1], types.int64
     vehicle, track, step, work = (numba.typeof(x) for x in (veh, trk, s, wk))
     structs = (vehicle, track, step, work)
 
-    def operator_and_wheel_states():
-        _operator.compile((vec,) + structs + (false,))
-        _at_wheels.compile((work,) + (vec,) * 3 + (count, types.boolean, false, rows))
-
-    with alongside(operator_and_wheel_states) as wait:
-        _wheels.compile((vehicle, step, vec, vec, count, rows) + (vec,) * 8)
-        _newmark_update.compile((vec,) * 4 + (count, step))
+    with alongside(lambda: _operator.compile((vec,) + structs + (types.literal(False),))) as wait:
         _rhs.compile(structs + (rows,) * 3 + (count,) + (rows,) * 3)
         _solve.compile(structs + (rows,) * 8)
+        _newmark_update.compile((vec,) * 4 + (count, step))
+        _mode_sum.compile((rows, vec, count, vec))
         wait()
         yield
 
@@ -1136,14 +1131,13 @@ def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
 
 
 @numba.njit(cache=True)
-def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u, out_acc, out_vel, out_P,
-             out_z):
+def _advance(times, r, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u, out_acc, out_vel, out_P, out_z):
     """The steps of StructuredStepper.step, in place on u, v, a: per step _step and the Newmark update. Records
     the steps ``rows`` (the accelerations of the first out_acc.shape[1] unknowns, the velocities of the first
-    out_vel.shape[1] modes); returns the index of the first step whose state is not finite, -1 for none."""
+    out_vel.shape[1] modes, the wheel forces of the step's solve and the wheels z = Phi^T A + d + r); returns
+    the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
-    new, x = np.empty(u.size), np.empty(W)
-    z, zd, zdd, P, at = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W))
+    new, x, z, P = np.empty(u.size), np.empty(W), np.empty(W), np.empty(W)
     row = 0
     for i in range(times.size):
         for j in range(W):
@@ -1152,8 +1146,9 @@ def _advance(times, r, dr, ddr, load_q, load_w, u, v, a, nq, veh, trk, s, wk, ro
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
-            _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
-            _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
+            _mode_sum(wk.Phi, u, nq, z)
+            for j in range(W):
+                z[j] += u[nq + N + j] + r[i, j]
             for k in range(u.size):
                 out_u[row, k] = u[k]
             for k in range(out_acc.shape[1]):

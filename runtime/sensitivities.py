@@ -385,8 +385,9 @@ class Sweeps:
             failed = tangent.primal_hertz(steps * sc.dt, r, state, c.nq, self.vehicle, self.track, self.step, wk,
                                           self.probes, self.carbody, *self.contact, rows, signals, states, status)
             return failed, status
-        failed = tangent.primal(steps * sc.dt, *self._inputs(steps), state, c.nq, self.vehicle, self.track, self.step,
-                                wk, self.probes, self.carbody, rows, signals, states)
+        load_q, load_w = self._inputs(steps)[4:]
+        failed = tangent.primal(steps * sc.dt, load_q, load_w, state, c.nq, self.vehicle, self.track, self.step, wk,
+                                self.probes, self.carbody, rows, signals, states)
         return failed, None
 
     def _check(self, failed: int, i0: int, status=None):

@@ -451,14 +451,14 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
 
 
 @numba.njit(cache=True)
-def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, rows, signals, states):
+def primal(times, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, rows, signals, states):
     """The primal steps (compiled._advance) on state = (u, v, a) (3, size) in place: the signals at the
-    recorded steps ``rows`` into ``signals`` and, when states has a row per step, every state after its step.
-    Returns the index of the first step whose state is not finite, -1 for none."""
+    recorded steps ``rows`` into ``signals`` (with the wheel forces of the step's solve) and, when states has a
+    row per step, every state after its step. Returns the index of the first step whose state is not finite,
+    -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
     u, v, a = state[0], state[1], state[2]
-    new = np.empty(u.size)
-    z, zd, zdd, P, at = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W))
+    new, P = np.empty(u.size), np.empty(W)
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
@@ -470,8 +470,6 @@ def primal(times, r, dr, ddr, r3, load_q, load_w, state, nq, veh, trk, s, wk, pr
             for k in range(u.size):
                 states[i, 0, k], states[i, 1, k], states[i, 2, k] = u[k], v[k], a[k]
         if row < rows.size and rows[row] == i:
-            _at_wheels(wk, u, v, a, nq, s.e != 0.0, False, at)
-            _wheels(veh, s, u, v, nq, at, r[i], dr[i], ddr[i], veh.Ps, z, zd, zdd, P)
             _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1
     return -1
