@@ -10,7 +10,7 @@ modes) against the FE track's, nothing else. ``--scaling``: the compiled default
 number of modes (100 to 800, the reference train) and of wheels (8 to 64: 2 to 16 coaches, 200 modes), each
 with its cost per mode or per W N + W^2 relative to the smallest, nothing else. ``--against REV``: the compiled
 default step of this tree against that of the commit REV (a git worktree), on the beam, the FE and the ballasted
-track, in child processes taking turns, nothing else.
+track, alone and with every step recorded, in child processes taking turns, nothing else.
 
 Printed: the dense baseline, the NumPy structured step and the compiled one in the default
 configuration (full formulation, static correction), then the compiled step in each combination of
@@ -186,11 +186,12 @@ with threadpool_limits(limits=1):
         stepper = CompiledStepper(coupling, newmark)
         u, v, a = coupling.initial_state(s.initial)
         stepper.advance(0, 2, u, v, a, 1)
-        best[name] = float("inf")
-        for _ in range(3):
-            start = time.perf_counter()
-            stepper.advance(0, steps, u, v, a, steps)
-            best[name] = min(best[name], (time.perf_counter() - start) / steps)
+        for key, every in ((name, steps), (name + ", every step recorded", 1)):
+            best[key] = float("inf")
+            for _ in range(3):
+                start = time.perf_counter()
+                stepper.advance(0, steps, u, v, a, every)
+                best[key] = min(best[key], (time.perf_counter() - start) / steps)
 print(json.dumps(best))
 """
 
@@ -218,11 +219,13 @@ def against(rev: str, steps: int, rounds: int = 3) -> dict:
                         best[label, track] = min(best.get((label, track), np.inf), t)
         finally:
             subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], check=True)
-    print("compiled default step (full formulation, static correction), reference train, one BLAS thread:")
+    print("compiled default step (full formulation, static correction), reference train, one BLAS thread; alone, "
+          "and with every step recorded as a simulation records it:")
     for track in ("beam", "fe", "ballasted"):
-        before, now = best[rev, track], best["this tree", track]
-        print(f"  {track:9s} {rev}: {before * 1e6:6.1f} us/step, this tree: {now * 1e6:6.1f} us/step, "
-              f"{now / before:.2f} x")
+        for key in (track, track + ", every step recorded"):
+            before, now = best[rev, key], best["this tree", key]
+            print(f"  {key:31s} {rev}: {before * 1e6:6.1f} us/step, this tree: {now * 1e6:6.1f} us/step, "
+                  f"{now / before:.2f} x")
     return best
 
 
