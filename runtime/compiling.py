@@ -17,6 +17,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import warnings
 from pathlib import Path
 
@@ -70,14 +71,14 @@ def _cached(dispatcher) -> bool:
 def alongside(compile_part):
     """``compile_part()`` in a forked process while the body runs here: Numba compiles part of a call tree
     there and caches it on disk, where this process's compilation of the rest of the tree finds it, so that a
-    first run compiles on two cores. Yields ``wait()``, which waits for the other process to end: call it
-    where the body needs that part, rather than compile the same code twice. Nothing depends on the other
-    process: a function it has not cached is compiled here too (the same code, the same cache entry; Numba
-    writes its cache files whole, by renaming), and it is killed when the body ends, whatever it is doing
-    then. Only on Linux (fork), and only from a process with no other Python thread (a Dask worker has
+    first run compiles on two cores. Yields ``wait(timeout)``, which waits for the other process to end, at
+    most ``timeout`` seconds (then it is killed): call it where the body needs that part, rather than compile
+    the same code twice. Nothing depends on the other process: a function it has not cached is compiled here
+    too (the same code, the same cache entry; Numba writes its cache files whole, by renaming), and it is
+    killed when the body ends, whatever it is doing then. Only on Linux (fork), and only from a process with no other Python thread (a Dask worker has
     several: a lock one of them held would stay held in the fork); elsewhere the body runs alone."""
     if not sys.platform.startswith("linux") or threading.active_count() > 1:
-        yield lambda: None
+        yield lambda timeout=None: None
         return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # Python 3.12+: fork of a process with BLAS threads
@@ -93,18 +94,23 @@ def alongside(compile_part):
             os._exit(code)
     running = True
 
-    def wait() -> None:
+    def wait(timeout: float = 300.0) -> None:
         nonlocal running
-        if running:
-            os.waitpid(pid, 0)
-            running = False
+        end = time.monotonic() + timeout
+        while running and not os.waitpid(pid, os.WNOHANG)[0]:
+            if time.monotonic() > end:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                break
+            time.sleep(0.02)
+        running = False
 
     try:
         yield wait
     finally:
         if running:
             os.kill(pid, signal.SIGKILL)
-            wait()
+            os.waitpid(pid, 0)
 
 
 @contextlib.contextmanager

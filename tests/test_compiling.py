@@ -1,5 +1,6 @@
 """The notice while Numba compiles (runtime/compiling.py): what compiles, how long it took the last time on
-this machine, nothing once it is cached; a progress bar without a rate or a time left until it has moved twice."""
+this machine, nothing once it is cached; a progress bar without a rate or a time left until it has moved twice;
+the second process of a first compilation, and the cache's stale builds."""
 
 import json
 from pathlib import Path
@@ -105,3 +106,26 @@ def test_builds_of_other_sources_are_dropped(tmp_path):
     imported()
     assert not any(path.exists() for path in builds) and other.exists()
     assert (folder / "kernels.sha256").read_text() == stamp
+
+
+def test_a_second_process_that_does_not_end_is_killed_at_the_wait():
+    """wait(timeout) does not hang the first run on a second process that never ends: it is killed and
+    reaped after the timeout, and the body goes on (compiling here what it needs)."""
+    script = textwrap.dedent("""
+        import os, time
+        from runtime import compiling
+        with compiling.alongside(lambda: time.sleep(60)) as wait:
+            start = time.monotonic()
+            wait(0.5)
+            waited = time.monotonic() - start
+            try:
+                os.waitpid(-1, os.WNOHANG)
+                print("a child left", waited)
+            except ChildProcessError:
+                print("none left", waited)
+    """)
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=root, timeout=60)
+    assert done.returncode == 0, done.stderr
+    left, waited = done.stdout.rsplit(" ", 1)
+    assert left == "none left" and 0.5 <= float(waited) < 10
