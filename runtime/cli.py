@@ -207,6 +207,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vtsgen {args.command}: {str(exc) or 'interrupted; no output was changed'}", file=sys.stderr)
         sys.unraisablehook = lambda _: None  # finalizers interrupted too (a cluster's closing connections): the line says all
         return 130
+    except BrokenPipeError:  # the reader of the output left (`vtsgen derive --latex | head`): stop without a word
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # and the interpreter's last flush with it
+        return 1
     except OSError as exc:
         import errno
 

@@ -645,3 +645,13 @@ def test_bad_input_crosses_a_process_pool_whole():
         scenario.load({"train": {"vehicles": ["no_such_car"], "speed_kmh": 100.0}})
     assert raised.value.source == expected.value.source and str(raised.value) == str(expected.value)
     assert raised.value.problems == expected.value.problems and "Fix:" in str(raised.value)
+
+
+def test_a_reader_that_leaves_the_pipe_early_gets_no_traceback(tmp_path):
+    """`vtsgen derive --latex | head -1`: the command stops when its reader has gone, without a traceback
+    (unbuffered, so that it writes after head has left, as a long output does)."""
+    env = {**os.environ, "VTSGEN_CACHE": str(tmp_path / "cache"), "PYTHONUNBUFFERED": "1"}
+    done = subprocess.run(f"{sys.executable} -m runtime.cli derive china_star_power_car --latex | head -1",
+                          shell=True, capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    assert done.stdout.startswith("% china_star_power_car")
+    assert done.stderr == ""
