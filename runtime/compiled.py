@@ -328,6 +328,9 @@ def _offsets(names) -> np.ndarray:
 _FAST = {"reassoc", "contract"}
 
 
+# Loops, not assignments of arrays to slices (out[:] = x + y): each such assignment brings Numba's setitem
+# with its formatted shape errors (unicode joins and concatenations), seconds of the first compilation.
+
 # Flags passed as numbers, not booleans: Numba compiles a function once per literal value of a flag
 # argument, and once for all values of a number.
 TRANSPOSED, AS_IS = 1.0, 0.0
@@ -1169,10 +1172,10 @@ def _operator_hertz(x, veh, trk, s, wk, third):
     """The shapes (derivatives with ``third``), R, Lambda^-1 Phi and, in wk.system, the flexibility the
     wheels and the rail show to the contact forces in a step, T = X^-1 + Phi^T Lambda^-1 Phi + R."""
     _at_positions(x, trk, s, wk, third, third)
-    T = veh.Xinv + wk.gram[0]
-    if s.correction:
-        T += wk.R
-    wk.system[:] = T
+    T, Xinv, G0, R = wk.system, veh.Xinv, wk.gram[0], wk.R
+    for i in range(T.shape[0]):  # loops, not assignments of arrays to slices (compiled.py's note)
+        for j in range(T.shape[1]):
+            T[i, j] = Xinv[i, j] + G0[i, j] + (R[i, j] if s.correction else 0.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -1222,10 +1225,13 @@ def _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b):
 def _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z):
     """The rest of the Hertz step once the contact forces P are known: A = L_b + Lambda^-1 Phi P,
     z = z_k - X^-1 P, q = y + Z z."""
-    A[:] = L_b + np.dot(wk.LPhi, P)
+    np.dot(wk.LPhi, P, A)
+    for n in range(A.size):
+        A[n] += L_b[n]
     t_w = np.empty(P.size)
     _block_dot(veh.Xinv, P, t_w, veh.wheels, veh.wheels, AS_IS, 1.0, 0.0)
-    z[:] = z_k - t_w
+    for w in range(z.size):
+        z[w] = z_k[w] - t_w[w]
     _block_dot(veh.Z, z, q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     q += y
 
@@ -1255,7 +1261,8 @@ def _step_hertz(x, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, ne
     _finish_hertz(veh, wk, y, z_k, L_b, P, new[:nq], new[nq:nq + N], new[nq + N:n])
     if not np.isfinite(np.sum(new[:n])):
         return 1
-    new[n:] = delta
+    for w in range(W):
+        new[n + w] = delta[w]
     return 0
 
 
@@ -1277,12 +1284,16 @@ def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows,
             return i
         _newmark_update(u, v, a, new, n, s)
         if row < rows.size and rows[row] == i:
-            out_u[row] = u
-            out_acc[row] = a[:out_acc.shape[1]]
-            out_vel[row] = v[nq:nq + out_vel.shape[1]]
-            out_P[row] = P
-            out_z[row] = u[nq + N:n]
-            out_delta[row] = u[n:]
+            for k in range(u.size):
+                out_u[row, k] = u[k]
+            for k in range(out_acc.shape[1]):
+                out_acc[row, k] = a[k]
+            for k in range(out_vel.shape[1]):
+                out_vel[row, k] = v[nq + k]
+            for w in range(W):
+                out_P[row, w] = P[w]
+                out_z[row, w] = u[nq + N + w]
+                out_delta[row, w] = u[n + w]
             row += 1
     return -1
 

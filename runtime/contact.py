@@ -199,14 +199,16 @@ def solve_compression(T, c, G, delta, tolerance, max_iterations):
         slope = -np.dot(g, w)  # the derivative of Psi along the step, < 0
         alpha, roundoff = 1.0, 1e-12 * abs(psi)  # Psi is known to about 1e-12 of itself
         while True:
-            trial[:] = delta + alpha * step
+            for i in range(W):  # loops, not assignments of arrays to slices (compiled.py's note)
+                trial[i] = delta[i] + alpha * step[i]
             psi_trial = _potential(L, c, trial, k, y)
             if psi_trial <= psi + 1e-4 * alpha * slope + roundoff:
                 break
             alpha *= 0.5
             if alpha < 1e-12:
                 return -1
-        delta[:] = trial
+        for i in range(W):
+            delta[i] = trial[i]
         psi = psi_trial
         if size <= tolerance:
             return iteration

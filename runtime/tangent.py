@@ -347,7 +347,7 @@ def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
     t_q, t_u = np.empty(nq), np.empty(nq)
     _block_dot(veh.Kc, P_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     _block_dot(veh.Cc, P_bar, t_u, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-    for k in range(nq):  # loops, not assignments of arrays to slices (compile time: compiled.py's note)
+    for k in range(nq):  # loops, not assignments of arrays to slices (compiled.py's note)
         u_bar[k] += t_q[k]
         v_bar[k] += t_u[k]
     z_bar, zd_bar, zdd_bar = -veh.k1 * P_bar, -veh.c1 * P_bar, -veh.m * P_bar
@@ -406,7 +406,7 @@ def _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P
     """dY (P, ny) of every direction at a state: from its tangent (du, da) and dP (P, W), the tangent of the
     wheel forces, and the direct terms (the static loads' and the probes' shapes and residual)."""
     nv, W, N, n_p = carbody.size, P.size, probes.Phi.shape[0], probes.x.size
-    for j in range(du.shape[0]):  # loops, not assignments of arrays to slices (compile time: compiled.py's note)
+    for j in range(du.shape[0]):  # loops, not assignments of arrays to slices (compiled.py's note)
         for k in range(nv):
             dY[j, k] = da[j, carbody[k]]
         for w in range(W):
@@ -571,7 +571,7 @@ def _signal_T(veh, trk, s, wk, dirs, probes, carbody, entry, g, t, u, nq, P, loa
                 grad[j] += g * P[w] * dPs[j, w] / veh.Ps[w] ** 2
     else:
         p = entry - nv - W
-        for n in range(N):  # loops, not assignments of arrays to slices (compile time: compiled.py's note)
+        for n in range(N):  # loops, not assignments of arrays to slices (compiled.py's note)
             u_bar[nq + n] += g * probes.Phi[n, p]
         for w in range(W):
             P_bar[w] = g * R_p[p, w]
