@@ -666,12 +666,14 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
     dx = dirs.dx0[j] + t * dirs.dV[j]
     sc = dx + gamma * x
     dG = dirs.dG[j]
-    p_G[:] = -1.5 * (dG / G) * P
-    L_d[:] = delta_s * (dG / G) - (alpha * prod[0] + sc * prod[1] + r1 * dx)
+    for w in range(W):  # loops, not assignments of arrays to slices (compiled.py's note)
+        p_G[w] = -1.5 * (dG / G) * P[w]
+        L_d[w] = delta_s[w] * (dG / G) - (alpha * prod[0, w] + sc[w] * prod[1, w] + r1[w] * dx[w])
+        if dirs.vehicle[j]:
+            L_d[w] += (2.0 / 3.0) * delta_s[w] * dirs.dPs[j, w] / veh.Ps[w]
     L_q[:] = 0.0
     L_z[:] = 0.0
     if dirs.vehicle[j]:
-        L_d += (2.0 / 3.0) * delta_s * dirs.dPs[j] / veh.Ps
         _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], u[n:n + W], v[n:n + W], a[n:n + W], L_q, L_z)
     L_A[:] = 0.0
     if dirs.modal[j]:
@@ -735,7 +737,8 @@ def _tangent_hertz(veh, trk, s, wk, nq, du, dv, da, L, D, lu, pivots, new):
     c = L[n:n + W] + z_k - at_wheels - np.dot(wk.system, p_G)
     _lu_solve(lu, pivots, c)
     _finish_hertz(veh, wk, y, z_k, L_b, D * c + p_G, new[:nq], new[nq:nq + N], new[nq + N:n])
-    new[n:] = c
+    for w in range(W):
+        new[n + w] = c[w]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -902,6 +905,7 @@ def adjoint_hertz(times, dr, states, nq, veh, trk, s, wk, dirs, probes, carbody,
             if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
                 P_bar = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq,
                                   P, loads, n + W, R_p, S_p, ub, ab, grad[k])
-                ub[n:] += D * P_bar
+                for w in range(W):
+                    ub[n + w] += D[w] * P_bar[w]
             _newmark_T(ub, vb, ab, n, s, new_bar)
             _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, ub, vb, ab, grad[k])
