@@ -308,7 +308,7 @@ def _connect(Client, LocalCluster, scheduler, workers):
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
             # the workers' own log, warnings and errors alike, is Dask's: a case's failure reaches its row through
-            # its future, and a heartbeat that meets the scheduler already closing at the end is no one's concern
+            # the case's error file, and a heartbeat that meets the scheduler already closing is no one's concern
             cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True, dashboard_address=":0",
                                    silence_logs=logging.CRITICAL)
         finally:
