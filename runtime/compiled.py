@@ -1152,17 +1152,24 @@ def _advance(times, r, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u
             _mode_sum(wk.Phi, u, nq, z)
             for j in range(W):
                 z[j] += u[nq + N + j] + r[i, j]
-            for k in range(u.size):
-                out_u[row, k] = u[k]
-            for k in range(out_acc.shape[1]):
-                out_acc[row, k] = a[k]
-            for k in range(out_vel.shape[1]):
-                out_vel[row, k] = v[nq + k]
-            for j in range(W):
-                out_P[row, j] = P[j]
-                out_z[row, j] = z[j]
+            _record(row, u, v, a, nq, P, z, out_u, out_acc, out_vel, out_P, out_z)
             row += 1
     return -1
+
+
+@numba.njit(cache=True, inline="always")
+def _record(row, u, v, a, nq, P, z, out_u, out_acc, out_vel, out_P, out_z):
+    """Row ``row`` of a run's records: the state u, the first out_acc.shape[1] accelerations, the velocities
+    of the first out_vel.shape[1] modes, the wheel forces P and the wheels z (inlined into the steppers)."""
+    for k in range(u.size):
+        out_u[row, k] = u[k]
+    for k in range(out_acc.shape[1]):
+        out_acc[row, k] = a[k]
+    for k in range(out_vel.shape[1]):
+        out_vel[row, k] = v[nq + k]
+    for j in range(P.size):
+        out_P[row, j] = P[j]
+        out_z[row, j] = z[j]
 
 
 # --- the step with Hertz contact -------------------------------------------------------------------
@@ -1284,15 +1291,8 @@ def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows,
             return i
         _newmark_update(u, v, a, new, n, s)
         if row < rows.size and rows[row] == i:
-            for k in range(u.size):
-                out_u[row, k] = u[k]
-            for k in range(out_acc.shape[1]):
-                out_acc[row, k] = a[k]
-            for k in range(out_vel.shape[1]):
-                out_vel[row, k] = v[nq + k]
+            _record(row, u, v, a, nq, P, u[nq + N:n], out_u, out_acc, out_vel, out_P, out_z)
             for w in range(W):
-                out_P[row, w] = P[w]
-                out_z[row, w] = u[nq + N + w]
                 out_delta[row, w] = u[n + w]
             row += 1
     return -1

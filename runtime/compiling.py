@@ -75,8 +75,9 @@ def alongside(compile_part):
     most ``timeout`` seconds (then it is killed): call it where the body needs that part, rather than compile
     the same code twice. Nothing depends on the other process: a function it has not cached is compiled here
     too (the same code, the same cache entry; Numba writes its cache files whole, by renaming), and it is
-    killed when the body ends, whatever it is doing then. Only on Linux (fork), and only from a process with no other Python thread (a Dask worker has
-    several: a lock one of them held would stay held in the fork); elsewhere the body runs alone."""
+    killed when the body ends, whatever it is doing then. Only on Linux (fork), and only from a process with
+    no other Python thread (a Dask worker has several: a lock one of them held would stay held in the fork);
+    elsewhere the body runs alone."""
     if not sys.platform.startswith("linux") or threading.active_count() > 1:
         yield lambda timeout=None: None
         return
