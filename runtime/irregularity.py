@@ -284,43 +284,47 @@ class SpectralIrregularity:
 
     @cached_property
     def _tables(self) -> tuple[float, np.ndarray]:
-        """(h, (4, M + 1) complex): the complex sum Z(x) = sum_k c_k e^{i Omega_k x} and its first three derivatives
-        at the nodes j h, 0 <= j <= M; z = Re Z. Z(x + P) = e^{i Omega_0 P} Z(x) over the period P."""
+        """(h, (3, M + 1) complex): the complex sum Z(x) = sum_k c_k e^{i Omega_k x} and its first two derivatives,
+        times h and h^2, at the nodes j h, 0 <= j <= M; z = Re Z. Z(x + P) = e^{i Omega_0 P} Z(x) over the period P."""
         import scipy.fft
 
         M = self.grid
         h = self.period / M
         c = self.amplitude * np.exp(1j * self.phase)
         carrier = np.exp(1j * self.omega[0] * np.arange(M + 1) * h)
-        tables = np.empty((4, M + 1), dtype=complex)
-        for order, factor in enumerate((1.0, 1j * self.omega, -self.omega**2, -1j * self.omega**3)):
+        tables = np.empty((3, M + 1), dtype=complex)
+        for order, factor in enumerate((1.0, 1j * self.omega, -self.omega**2)):
             padded = np.zeros(M, dtype=complex)
             padded[:c.size] = c * factor
             periodic = scipy.fft.ifft(padded) * M
             tables[order] = carrier * np.append(periodic, periodic[0])
-        return h, tables
+        return h, np.stack([tables[0], tables[1] * h, tables[2] * h * h])
 
-    def _interpolate(self, x, order: int) -> np.ndarray:
-        """The ``order``-th derivative of Re Z at x: the quintic Hermite interpolant on the node interval, turned
+    def _interpolate(self, x, orders) -> tuple[np.ndarray, ...]:
+        """The ``orders``-th derivatives of Re Z at x: the quintic Hermite interpolant on the node interval, turned
         by e^{i Omega_0 n P} for x in the n-th period."""
-        h, tables = self._tables
+        h, (z, z1, z2) = self._tables
         x = np.asarray(x, dtype=float)
         n = np.floor(x / self.period)
         s = (x - n * self.period) / h
         j = np.minimum(s.astype(np.int64), self.grid - 1)
         t = s - j
-        z, z1, z2 = tables[0], tables[1] * h, tables[2] * h * h
-        basis = _quintic(t, order)
-        value = (basis[0] * z[j] + basis[1] * z1[j] + basis[2] * z2[j] + basis[3] * z2[j + 1] + basis[4] * z1[j + 1]
-                 + basis[5] * z[j + 1])
-        return (np.exp(1j * self.omega[0] * self.period * n) * value).real / h**order
+        turn = np.exp(1j * self.omega[0] * self.period * n)
+        ends = (z[j], z1[j], z2[j], z2[j + 1], z1[j + 1], z[j + 1])
+        out = []
+        for order in orders:
+            basis = _quintic(t, order)
+            value = (basis[0] * ends[0] + basis[1] * ends[1] + basis[2] * ends[2] + basis[3] * ends[3]
+                     + basis[4] * ends[4] + basis[5] * ends[5])
+            out.append((turn * value).real / h**order)
+        return tuple(out)
 
     def profile(self, x):
-        return tuple(self._interpolate(x, order) for order in range(3))
+        return self._interpolate(x, range(3))
 
     def third_derivative(self, x) -> np.ndarray:
         """d3z/dx3 of the profile the wheels follow (the interpolant's), for the tangent of a moving wheel."""
-        return self._interpolate(x, 3)
+        return self._interpolate(x, (3,))[0]
 
     def covering(self, length: float) -> "SpectralIrregularity":
         """This sample, or (when the scenario did not give ``components``) one with as many more components as make
