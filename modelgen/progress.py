@@ -36,9 +36,11 @@ def shown() -> bool:
 
 
 def stage(text: str) -> None:
-    """One line, ``vtsgen: <text>``, when progress is shown."""
+    """One line, ``vtsgen: <text>``, when progress is shown: a line of its own, above a bar that is drawn."""
     if shown():
-        print(f"vtsgen: {text}", file=sys.stderr, flush=True)
+        from tqdm import tqdm
+
+        tqdm.write(f"vtsgen: {text}", file=sys.stderr)
 
 
 def bar(total: int, unit: str, desc: str | None = None):

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from modelgen import progress
+
 ROOT = Path(__file__).parent.parent
 SCENARIO = (ROOT / "examples" / "harmonic_beam.toml").read_text().replace("dt = 2e-4", "dt = 2e-4\nduration = 0.2")
 
@@ -51,6 +53,17 @@ def test_simulate_shows_a_bar_on_a_terminal_and_nothing_otherwise(scenario, tmp_
     assert "simulate:" in shown and "1.00k/1.00k" in shown and "step/s" in shown
     assert through_a_pipe("simulate", scenario, "--out", tmp_path / "r.nc") == ""
     assert "step/s" not in on_a_terminal("simulate", scenario, "--out", tmp_path / "r.nc", "--quiet")
+
+
+def test_a_stage_said_while_a_bar_is_drawn_has_a_line_of_its_own(monkeypatch, capsys):
+    """A notice said during a bar (the stepper compiling ahead, as the run's bar stands at 0 %) does not run on
+    from the bar's line: the bar is cleared, the notice written, and the bar drawn again below it."""
+    monkeypatch.setattr(progress, "shown", lambda: True)
+    with progress.bar(100, "step", "run") as bar:
+        bar.update(1)
+        progress.stage("compiled the stepper in 13 s")
+    lines = capsys.readouterr().err.replace("\r", "\n").split("\n")
+    assert "vtsgen: compiled the stepper in 13 s" in lines
 
 
 def test_verify_and_derive_show_their_stages(scenario):
