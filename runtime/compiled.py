@@ -44,9 +44,10 @@ import numpy as np
 import scipy.linalg
 from numba.core import types
 from numba.experimental import structref
+from numba.np import numpy_support
 
 from modelgen.errors import SimulationError
-from runtime.compiling import alongside, drop_stale_builds, first_call
+from runtime.compiling import ahead, alongside, drop_stale_builds, first_call
 from runtime.contact import MAX_ITERATIONS, backward, cholesky, forward, solve_compression
 from runtime.coupling import StructuredStepper, contact_tolerance
 
@@ -58,16 +59,24 @@ class _FieldsType(types.StructRef):
         return tuple((name, types.unliteral(t)) for name, t in fields)
 
 
+# the Numba types of the fields: C-contiguous float64 arrays of 1, 2, 3 dimensions, int64 and boolean ones
+F1, F2, F3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
+I1, B1, B2 = types.int64[::1], types.boolean[::1], types.boolean[:, ::1]
+
+
 class _Fields(structref.StructRefProxy):
     """Named arrays handed to compiled code as one reference: a named tuple of arrays is handed over as each of
     its arrays, and each of them is reference-counted at every call of a compiled function that takes it, which
-    for the run's dozens of arrays cost more than the small products of a step. Read from Python as attributes;
-    compiled code reads and writes the same arrays."""
+    for the run's dozens of arrays cost more than the small products of a step. ``fields`` declares each one's
+    Numba type; a value is made that type (an array C-contiguous of its dtype, without a copy where it is one
+    already), so that the type of the whole is known before any instance (numba_type: the signatures that a
+    first run compiles ahead). Read from Python as attributes; compiled code reads and writes the same arrays."""
 
-    fields: tuple = ()
+    fields: dict = {}
 
     def __new__(cls, **values):
-        instance = cls.construct(*(values[name] for name in cls.fields))
+        values = {name: _as_type(values[name], t, f"{cls.__name__}.{name}") for name, t in cls.fields.items()}
+        instance = cls.construct(*values.values())
         instance._values = values
         return instance
 
@@ -76,6 +85,20 @@ class _Fields(structref.StructRefProxy):
             return self.__dict__["_values"][name]
         except KeyError:
             raise AttributeError(name) from None
+
+    @classmethod
+    def numba_type(cls) -> types.StructRef:
+        return cls._type_class(list(cls.fields.items()))
+
+
+def _as_type(value, t, name: str):
+    """``value`` as a value of Numba type t (an array type or a number type)."""
+    if isinstance(t, types.Array):
+        array = np.ascontiguousarray(value, dtype=numpy_support.as_dtype(t.dtype))
+        if array.ndim != t.ndim:
+            raise TypeError(f"{name}: {array.ndim} dimensions, not {t.ndim}")
+        return array
+    return numpy_support.as_dtype(t).type(value)
 
 
 @structref.register
@@ -97,8 +120,9 @@ class Vehicle(_Fields):
     """The vehicle's constants of a run. Its matrices are block diagonal by car: ``dofs`` and ``wheels`` hold the
     offsets of each car's entries (runtime.compiled._offsets)."""
 
-    fields = ("Sinv", "Z", "Zc", "Zk", "Gq", "X", "Xinv", "Xd", "X2", "Mu", "Mv", "Ma", "M", "C", "K", "Kc", "Cc", "m",
-              "c1", "k1", "Ps", "x0", "dofs", "wheels")
+    fields = {**dict.fromkeys(("Sinv", "Z", "Zc", "Zk", "Gq", "X", "Xinv", "Xd", "X2", "Mu", "Mv", "Ma", "M", "C", "K",
+                               "Kc", "Cc"), F2), **dict.fromkeys(("m", "c1", "k1", "Ps", "x0"), F1),
+              "dofs": I1, "wheels": I1}
 
 
 class Track(_Fields):
@@ -108,8 +132,8 @@ class Track(_Fields):
     T_G and its first four derivatives (runtime.tracks.beam.gram_table), a Hermite track's flexibility of the
     rail DOFs F = Phi_r Lambda^-1 Phi_r^T (Phi_r: the modes' deflections and slopes at the rail nodes)."""
 
-    fields = ("kind", "params", "nodes", "values", "slopes", "residual", "difference", "D", "Lam", "inv_lam",
-              "flexibility")
+    fields = {"kind": types.int64, "params": F1, "nodes": F1, "values": F2, "slopes": F2, "residual": F2,
+              "difference": F3, "D": F1, "Lam": F1, "inv_lam": F1, "flexibility": F2}
 
 
 class Work(_Fields):
@@ -119,12 +143,17 @@ class Work(_Fields):
     scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
     (k = 0, 1, 2)."""
 
-    fields = ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi", "columns", "R", "system", "pivots", "element", "basis",
-              "scratch", "gram")
+    fields = {**dict.fromkeys(("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi"), F2), "columns": F3, "R": F2, "system": F2,
+              "pivots": I1, "element": I1, "basis": F2, "scratch": F2, "gram": F3}
+
+
+def _define_proxy(proxy, type_class) -> None:
+    structref.define_proxy(proxy, type_class, list(proxy.fields))
+    proxy._type_class = type_class
 
 
 for _proxy, _type in ((Vehicle, _VehicleType), (Track, _TrackType), (Work, _WorkType)):
-    structref.define_proxy(_proxy, _type, _proxy.fields)
+    _define_proxy(_proxy, _type)
 
 
 @numba.njit(cache=True)
@@ -187,7 +216,6 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
         raise TypeError(f"no compiled shapes for {type(coupling.track).__name__}")
     tr, nm, V = coupling.train, newmark, coupling.train.speed
     a0, a1, a2, a3, a4, a5 = nm.coefficients
-    f = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
     hertz = coupling.contact is not None
     symmetric, Xinv = False, getattr(stepper, "Xinv", None)
     if not hertz and coupling.convective == 0.0 and not coupling.correction:
@@ -198,12 +226,12 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
             pass
     # M (a0 u + a2 v + a3 a) + C (a1 u + a4 v + a5 a) = Mu u + Mv v + Ma a
     vehicle = Vehicle(
-        Sinv=f(np.linalg.inv(tr.K + a0 * tr.M + a1 * tr.C)), Z=f(stepper.Z), Zc=f(stepper.Zc), Zk=f(stepper.Zk),
-        Gq=f(stepper.Gq), X=f(stepper.X), Xinv=f(Xinv if Xinv is not None else np.zeros_like(stepper.X)),
-        Xd=f(stepper.Xd), X2=f(np.diag(V * tr.wheel_damping + 2 * V * a1 * tr.wheel_mass) - V * stepper.H2),
-        Mu=f(a0 * tr.M + a1 * tr.C), Mv=f(a2 * tr.M + a4 * tr.C), Ma=f(a3 * tr.M + a5 * tr.C), M=f(tr.M), C=f(tr.C),
-        K=f(tr.K), Kc=f(tr.Kc), Cc=f(tr.Cc), m=f(tr.wheel_mass), c1=f(tr.wheel_damping), k1=f(tr.wheel_stiffness),
-        Ps=f(tr.static_load), x0=f(tr.x0 - coupling.origin), dofs=_offsets(tr.dofs), wheels=_offsets(tr.wheels))
+        Sinv=np.linalg.inv(tr.K + a0 * tr.M + a1 * tr.C), Z=stepper.Z, Zc=stepper.Zc, Zk=stepper.Zk,
+        Gq=stepper.Gq, X=stepper.X, Xinv=Xinv if Xinv is not None else np.zeros_like(stepper.X),
+        Xd=stepper.Xd, X2=np.diag(V * tr.wheel_damping + 2 * V * a1 * tr.wheel_mass) - V * stepper.H2,
+        Mu=a0 * tr.M + a1 * tr.C, Mv=a2 * tr.M + a4 * tr.C, Ma=a3 * tr.M + a5 * tr.C, M=tr.M, C=tr.C,
+        K=tr.K, Kc=tr.Kc, Cc=tr.Cc, m=tr.wheel_mass, c1=tr.wheel_damping, k1=tr.wheel_stiffness,
+        Ps=tr.static_load, x0=tr.x0 - coupling.origin, dofs=_offsets(tr.dofs), wheels=_offsets(tr.wheels))
     # the beam's terms in x_i - x_j, constant as the wheels move together: the residual's T and the Gram
     # matrices' T_G^(k), k = 0, 1, 2 (runtime.tracks.beam.gram_table), these as their sums over the modes
     difference = np.zeros((4, coupling.W, coupling.W))
@@ -222,9 +250,9 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
         rail = np.empty((2 * kernel.nodes.size, stepper.Lam.size))  # rows w_0, theta_0, w_1, ...
         rail[0::2], rail[1::2] = kernel.values, kernel.slopes
         spacing, flexibility = 0.0, (rail / stepper.Lam) @ rail.T
-    track = Track(kind=kernel.kind, params=f(np.append(kernel.params, spacing)), nodes=kernel.nodes,
-                  values=kernel.values, slopes=kernel.slopes, residual=kernel.residual, difference=f(difference),
-                  D=f(stepper.D), Lam=f(stepper.Lam), inv_lam=f(1.0 / stepper.Lam), flexibility=f(flexibility))
+    track = Track(kind=kernel.kind, params=np.append(kernel.params, spacing), nodes=kernel.nodes,
+                  values=kernel.values, slopes=kernel.slopes, residual=kernel.residual, difference=difference,
+                  D=stepper.D, Lam=stepper.Lam, inv_lam=1.0 / stepper.Lam, flexibility=flexibility)
     step = Step(float(V), float(coupling.convective), *map(float, nm.coefficients), float(nm.dt), float(nm.gamma),
                 float(coupling.correction), float(symmetric))
     return vehicle, track, step
@@ -251,8 +279,7 @@ class CompiledStepper(StructuredStepper):
         """The same stepper on the track moved to line position ``origin``: the kernel's wheel positions are
         track coordinates, x0 - origin + V t."""
         moved = super().at(origin)
-        moved.vehicle = Vehicle(**{**self.vehicle._values, "x0": np.ascontiguousarray(
-            self.coupling.train.x0 - origin, dtype=float)})
+        moved.vehicle = Vehicle(**{**self.vehicle._values, "x0": self.coupling.train.x0 - origin})
         return moved
 
     def advance(self, i0: int, steps: int, u, v, a, every: int, rates: bool = False):
@@ -267,52 +294,70 @@ class CompiledStepper(StructuredStepper):
                "vel": np.empty((rows.size, c.N * rates)), "P": np.empty((rows.size, c.W)), "z": np.empty((rows.size, c.W))}
         u, v, a = u.copy(), v.copy(), a.copy()
         wk = work(c.N, c.W)
-        if c.contact is not None:
-            out["delta"] = np.empty((rows.size, c.W))
-            status = np.zeros(1, dtype=np.int64)
-            with first_call((_advance_hertz,), "the stepper with Hertz contact"):
+        hertz = c.contact is not None
+        with first_call(*stepper_kernels(hertz)) as compiles:
+            if compiles:
+                compile_stepper(hertz)
+            if hertz:
+                out["delta"] = np.empty((rows.size, c.W))
+                status = np.zeros(1, dtype=np.int64)
                 failed = _advance_hertz(times, r, u, v, a, c.nq, self.vehicle, self.track, self.step_constants, wk,
                                         self.static_compression, self.hertz, rows, out["u"], out["acc"], out["vel"],
                                         out["P"], out["z"], out["delta"], status)
-            if status[0] == 2:
-                step = i0 + failed + 1
-                raise SimulationError(f"the Hertz contact did not converge at step {step} (t = {step * self.newmark.dt:.6g} "
-                                      "s); reduce dt")
-        else:
-            tr, V = c.train, c.train.speed
-            # the parts of the load that do not depend on the state: Kc r + V Cc r' and P_s - k1 r - V c1 r' - V^2 m r''
-            load_q = np.ascontiguousarray(r @ tr.Kc.T + V * (dr @ tr.Cc.T))
-            load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
-                                          - V**2 * tr.wheel_mass * ddr)
-            with first_call((_advance,), "the stepper") as compiles, \
-                    (_compiled_on_two_cores(self.vehicle, self.track, self.step_constants, wk) if compiles
-                     else contextlib.nullcontext()):
+            else:
+                tr, V = c.train, c.train.speed
+                # the parts of the load that do not depend on the state: Kc r + V Cc r' and P_s - k1 r - V c1 r' - V^2 m r''
+                load_q = np.ascontiguousarray(r @ tr.Kc.T + V * (dr @ tr.Cc.T))
+                load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
+                                              - V**2 * tr.wheel_mass * ddr)
                 failed = _advance(times, r, load_q, load_w, u, v, a, c.nq, self.vehicle, self.track,
                                   self.step_constants, wk, rows, out["u"], out["acc"], out["vel"], out["P"], out["z"])
+        if hertz and status[0] == 2:
+            step = i0 + failed + 1
+            raise SimulationError(f"the Hertz contact did not converge at step {step} (t = {step * self.newmark.dt:.6g} "
+                                  "s); reduce dt")
         if failed >= 0:
             out = {key: value[rows < failed] for key, value in out.items()}
         return u, v, a, out, failed
 
 
-@contextlib.contextmanager
-def _compiled_on_two_cores(veh, trk, s, wk):
-    """Around the first call of _advance on an install: a second process compiles _operator, and caches it,
-    while this one compiles _rhs, _solve, _newmark_update and _mode_sum and then _advance itself, with
-    _operator loaded from the cache once that process has ended (runtime.compiling.alongside). The halves take
-    about as long; _advance's own compilation, last, stays serial: LLVM optimises and emits its whole call
-    tree once more. The signatures are the ones _advance's compilation asks for: the step's rows and slots are
-    C-contiguous arrays, its counts int64, _step's ``third`` the literal False."""
-    vec, rows, count = types.float64[::1], types.float64[:, ::1], types.int64
-    vehicle, track, step, work = (numba.typeof(x) for x in (veh, trk, s, wk))
-    structs = (vehicle, track, step, work)
+STEP = numba.typeof(Step(*(0.0,) * len(Step._fields)))
 
-    with alongside(lambda: _operator.compile((vec,) + structs + (types.literal(False),))) as wait:
-        _rhs.compile(structs + (rows,) * 3 + (count,) + (rows,) * 3)
-        _solve.compile(structs + (rows,) * 8)
-        _newmark_update.compile((vec,) * 4 + (count, step))
-        _mode_sum.compile((rows, vec, count, vec))
+
+def stepper_kernels(hertz: bool) -> tuple[tuple, str]:
+    """The compiled function that CompiledStepper.advance calls, and what the notices call it (first_call)."""
+    return ((_advance_hertz,), "the stepper with Hertz contact") if hertz else ((_advance,), "the stepper")
+
+
+def compile_stepper(hertz: bool) -> None:
+    """Compiles and caches the stepper that CompiledStepper.advance calls, for the signature it calls it with:
+    its rows and slots C-contiguous float64 arrays, its counts int64, the types that _Fields declares. Without
+    Hertz contact, on two cores: a second process compiles _operator (``third`` the literal False, as _step
+    calls it), and caches it, while this one compiles _rhs, _solve, _newmark_update and _mode_sum, and then
+    _advance itself, with _operator loaded from the cache once that process has ended
+    (runtime.compiling.alongside). The halves take about as long; _advance's own compilation, last, stays
+    serial: LLVM optimises and emits its whole call tree once more."""
+    count, structs = types.int64, (Vehicle.numba_type(), Track.numba_type(), STEP, Work.numba_type())
+    if hertz:
+        _advance_hertz.compile((F1, F2, F1, F1, F1, count) + structs + (F1, F1, I1) + (F2,) * 6 + (I1,))
+        return
+    with alongside(lambda: _operator.compile((F1,) + structs + (types.literal(False),))) as wait:
+        _rhs.compile(structs + (F2,) * 3 + (count,) + (F2,) * 3)
+        _solve.compile(structs + (F2,) * 8)
+        _newmark_update.compile((F1,) * 4 + (count, STEP))
+        _mode_sum.compile((F2, F1, count, F1))
         wait()
-        yield
+    _advance.compile((F1, F2, F2, F2, F1, F1, F1, count) + structs + (I1,) + (F2,) * 5)
+
+
+def compile_ahead(sc, track):
+    """runtime.compiling.ahead for the stepper that a run of scenario ``sc`` on ``track`` (its first segment's)
+    will call, when that is a CompiledStepper (default_stepper): while the run's set-up goes on here, another
+    process compiles it (compile_stepper)."""
+    if track_kernel(track, correction=False) is None:
+        return contextlib.nullcontext()
+    hertz = sc.contact is not None
+    return ahead(*stepper_kernels(hertz), lambda: compile_stepper(hertz))
 
 
 def _offsets(names) -> np.ndarray:
@@ -1133,7 +1178,7 @@ def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
         P[j] += static[j] - veh.k1[j] * z[j] - veh.c1[j] * zd[j] - veh.m[j] * zdd[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _advance(times, r, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u, out_acc, out_vel, out_P, out_z):
     """The steps of StructuredStepper.step, in place on u, v, a: per step _step and the Newmark update. Records
     the steps ``rows`` (the accelerations of the first out_acc.shape[1] unknowns, the velocities of the first
@@ -1273,7 +1318,7 @@ def _step_hertz(x, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, ne
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows, out_u, out_acc, out_vel, out_P,
                    out_z, out_delta, status):
     """The steps of StructuredStepper._hertz_step (_step_hertz), in place on u, v, a. Returns the index of the

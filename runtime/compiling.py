@@ -67,6 +67,12 @@ def _cached(dispatcher) -> bool:
         return True
 
 
+def _can_fork() -> bool:
+    """On Linux (fork), from a process with no other Python thread (a Dask worker has several: a lock one of them
+    held would stay held in the fork)."""
+    return sys.platform.startswith("linux") and threading.active_count() == 1
+
+
 @contextlib.contextmanager
 def alongside(compile_part):
     """``compile_part()`` in a forked process while the body runs here: Numba compiles part of a call tree
@@ -75,10 +81,9 @@ def alongside(compile_part):
     most ``timeout`` seconds (then it is killed): call it where the body needs that part, rather than compile
     the same code twice. Nothing depends on the other process: a function it has not cached is compiled here
     too (the same code, the same cache entry; Numba writes its cache files whole, by renaming), and it is
-    killed when the body ends, whatever it is doing then. Only on Linux (fork), and only from a process with
-    no other Python thread (a Dask worker has several: a lock one of them held would stay held in the fork);
-    elsewhere the body runs alone."""
-    if not sys.platform.startswith("linux") or threading.active_count() > 1:
+    killed when the body ends, whatever it is doing then. Where it cannot fork (_can_fork), the body runs
+    alone."""
+    if not _can_fork():
         yield lambda timeout=None: None
         return
     with warnings.catch_warnings():
@@ -114,13 +119,31 @@ def alongside(compile_part):
             os.waitpid(pid, 0)
 
 
+_ahead: dict = {}  # what -> (wait, start, record) of a compilation running ahead in another process
+
+
 @contextlib.contextmanager
-def first_call(dispatchers, what: str):
-    """Around a call of the compiled functions ``dispatchers`` (a tuple): the notice when one of them compiles,
-    and the compile time recorded; yields whether it compiles."""
-    if all(_cached(d) for d in dispatchers):
-        yield False
+def ahead(dispatchers, what: str, compile_all):
+    """While the body runs (a run's set-up and the run), another process compiles the compiled functions
+    ``dispatchers`` by ``compile_all()``, which caches them on disk (alongside), when Numba has none of them
+    cached: a first run's compilation starts with its set-up rather than after it. The notice is said at
+    once; first_call(dispatchers, what) then waits for that process, and its call loads them from the cache.
+    Where the other process fails, or cannot be forked, first_call compiles them as without it."""
+    if what in _ahead or all(_cached(d) for d in dispatchers) or not _can_fork():
+        yield
         return
+    record = _notice(what)
+    with alongside(compile_all) as wait:
+        _ahead[what] = (wait, time.monotonic(), record)
+        try:
+            yield
+        finally:
+            _ahead.pop(what, None)
+
+
+def _notice(what: str):
+    """Says that ``what`` compiles, and how long it took the last time on this machine; returns record(seconds),
+    which says how long it took and keeps that for the next notice."""
     path = times_path()
     try:
         times = json.loads(path.read_text())
@@ -138,5 +161,25 @@ def first_call(dispatchers, what: str):
             with atomic_path(path) as tmp:
                 tmp.write_text(json.dumps({**times, what: round(seconds, 1)}, indent=1, sort_keys=True) + "\n")
 
+    return record
+
+
+@contextlib.contextmanager
+def first_call(dispatchers, what: str):
+    """Around a call of the compiled functions ``dispatchers`` (a tuple): the notice when one of them compiles,
+    and the compile time recorded; yields whether it compiles here. One that compiles ahead (ahead) is waited
+    for first."""
+    pending = _ahead.pop(what, None)
+    if pending is not None:
+        wait, start, record = pending
+        wait()
+        if all(_cached(d) for d in dispatchers):
+            record(time.monotonic() - start)
+            yield False
+            return
+    if all(_cached(d) for d in dispatchers):
+        yield False
+        return
+    record = _notice(what) if pending is None else pending[2]
     with event.install_timer("numba:compile", record):
         yield True

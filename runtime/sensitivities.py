@@ -227,8 +227,7 @@ class Sweeps:
                                directions(self.sc, coupling, self.params))
         coupling, self.newmark, vehicle, self.track, self.step, self.directions = self._made[key]
         self.coupling = coupling.at(segment.origin)
-        self.vehicle = compiled.Vehicle(**{**vehicle._values, "x0": np.ascontiguousarray(
-            coupling.train.x0 - segment.origin, dtype=float)})
+        self.vehicle = compiled.Vehicle(**{**vehicle._values, "x0": coupling.train.x0 - segment.origin})
         self.probes = _probes(self.sc, self.coupling, self.directions, self.track)
         self.segment = segment
 
@@ -592,8 +591,7 @@ def directions(sc, coupling, params: list[Parameter]):
                 d["dT_minus"][k, i, j] = hermite_table(abs(s), h, d["dT"][k, 0], d["dT"][k, 1], False)
     d["modal"] = np.any(d["dw2"] != 0, axis=1) | np.any(d["dD"] != 0, axis=1)
     d["nonzero"] = np.stack([np.any(d[key] != 0, axis=(1, 2)) for key in ("dM", "dC", "dK", "dKc", "dCc")], axis=1)
-    f = lambda x: np.ascontiguousarray(x)  # noqa: E731
-    return Directions(**{k: f(v) for k, v in d.items()}, moving=moving, shapes=moving or bool(np.any(d["shape"])),
+    return Directions(**d, moving=moving, shapes=moving or bool(np.any(d["shape"])),
                       slopes=moving or bool(np.any(d["rho"])))
 
 
@@ -666,8 +664,7 @@ def _probes(sc, coupling, dirs, track):
     Phi, dPhi = wk.Phi[:, :n].copy(), wk.dPhi[:, :n].copy()
     alpha, gamma = dirs.shape[:, 0], dirs.shape[:, 2]
     derivative = alpha[:, None, None] * Phi[None] + gamma[:, None, None] * (x[None, None, :] * dPhi[None])
-    return Probes(x=np.ascontiguousarray(x), Phi=np.ascontiguousarray(Phi), dPhi=np.ascontiguousarray(derivative),
-                  element=np.ascontiguousarray(wk.element[:n]), basis=np.ascontiguousarray(wk.basis[:n]))
+    return Probes(x=x, Phi=Phi, dPhi=derivative, element=wk.element[:n], basis=wk.basis[:n])
 
 
 def _finite_difference(sc, p: Parameter, outputs: list[str]) -> np.ndarray:

@@ -106,14 +106,19 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
 
     sc = scenario_module.load(scenario)
     plan = segments(sc)
-    steppers = Steppers(sc, stepper)
-    step = steppers(plan[0])
-    coupling = step.coupling
-    nq, N = coupling.nq, coupling.N
-    rates = bool(sc.sleeper_probes)  # the sleepers' outputs need the modal velocities and accelerations
-    shifts = []
     with contextlib.ExitStack() as stack:  # with ``out``: a temporary file, renamed onto out at the end
+        if stepper is default_stepper:  # a first run compiles the stepper while the run is set up
+            from runtime.compiled import compile_ahead
+
+            stack.enter_context(compile_ahead(sc, plan[0].track))
+        steppers = Steppers(sc, stepper)
+        step = steppers(plan[0])
+        coupling = step.coupling
+        nq, N = coupling.nq, coupling.N
+        rates = bool(sc.sleeper_probes)  # the sleepers' outputs need the modal velocities and accelerations
+        shifts = []
         sink = _Sink(sc, coupling.train, stack.enter_context(atomic_path(out)) if out is not None else None)
+        stack.callback(sink.close)  # before the file goes (an error): its writer thread has ended
         u, v, a = coupling.initial_state(sc.initial)
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(u))):
             raise SimulationError(f"{sc.source}: the initial state is not finite (step 0, t = 0 s); check "
@@ -221,39 +226,57 @@ def _shift_variables(shifts) -> dict:
 
 
 class _Sink:
-    """Collects the recorded rows: in memory (``file`` None), or appended in blocks to ``file``,
-    a NetCDF file whose time dimension is unlimited."""
+    """Collects the recorded rows: in memory (``file`` None), or appended in blocks to ``file``, a NetCDF file
+    whose time dimension is unlimited. A block is written by a thread of its own while the run goes on (the
+    compiled stepper releases the GIL): one block at a time, in order, a failure raised at the next block or
+    at the end. ``close`` waits for the thread."""
 
     def __init__(self, sc, train, file):
         self.sc, self.train, self.file = sc, train, file
         self.rows, self.count = [], 0
+        self.writer, self.writing = None, None
 
     def add(self, rows):
         self.rows.append(rows)
         if self.file is not None and sum(r["u"].nbytes for r in self.rows) > BLOCK_BYTES:
             self._flush()
 
-    def _block(self) -> xr.Dataset:
-        rows = {key: np.concatenate([r[key] for r in self.rows]) for key in self.rows[0]}
-        first = self.count
-        self.count += len(rows["u"])
-        self.rows = []
-        time = np.arange(first, self.count) * self.sc.every * self.sc.dt
+    def _block(self, rows, first) -> xr.Dataset:
+        rows = {key: np.concatenate([r[key] for r in rows]) for key in rows[0]}
+        time = np.arange(first, first + len(rows["u"])) * self.sc.every * self.sc.dt
         return _dataset(self.sc, self.train, rows, time)
 
     def _flush(self):
+        """The rows so far to the writer thread, after the block before it is written."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        rows, first = self.rows, self.count
+        self.rows, self.count = [], first + sum(len(r["u"]) for r in rows)
+        self._written()
+        self.writer = self.writer or ThreadPoolExecutor(1, thread_name_prefix="vtsgen-records")
+        self.writing = self.writer.submit(self._write, rows, first)
+
+    def _written(self):
+        if self.writing is not None:
+            self.writing.result()
+            self.writing = None
+
+    def _write(self, rows, first):
         import h5netcdf
 
-        old = self.count
-        block = self._block()
-        if old == 0:
+        block = self._block(rows, first)
+        if first == 0:
             to_netcdf(block, self.file, unlimited_dims=["time"])
             return
         with h5netcdf.File(self.file, "a") as f:
-            f.resize_dimension("time", old + block.sizes["time"])
+            f.resize_dimension("time", first + block.sizes["time"])
             for name, variable in block.variables.items():
                 if "time" in variable.dims:
-                    f.variables[name][old:] = variable.values
+                    f.variables[name][first:] = variable.values
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.shutdown(wait=True)
 
     def finish(self, extra: dict | None, attrs: dict) -> xr.Dataset | None:
         """The Dataset when in memory; else the last block goes to the file, and None. ``extra``: variables
@@ -262,12 +285,13 @@ class _Sink:
         import h5netcdf
 
         if self.file is None:
-            ds = self._block()
+            ds = self._block(self.rows, 0)
             ds = ds.assign(extra) if extra else ds
             ds.attrs.update(attrs)
             return ds
         if self.rows:
             self._flush()
+        self._written()
         if extra:
             to_netcdf(xr.Dataset(extra), self.file, mode="a")
         with h5netcdf.File(self.file, "a") as f:

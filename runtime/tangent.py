@@ -39,12 +39,14 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from numba.core import types
 from numba.experimental import structref
 
-from runtime.compiled import (_FAST, AS_IS, SINE, TRANSPOSED, _Fields, _FieldsType, _at_wheels, _block_dot,
-                              _eliminate_hertz, _finish_hertz, _lu_factor, _lu_solve, _lu_solve_transposed,
-                              _newmark_update, _operator, _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_times,
-                              _solve, _solve_T, _step, _step_hertz, _wheels, hermite_form, hermite_table)
+from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
+                              _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
+                              _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs,
+                              _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step, _step_hertz, _wheels,
+                              hermite_form, hermite_table)
 
 @structref.register
 class _DirectionsType(_FieldsType):
@@ -68,19 +70,21 @@ class Directions(_Fields):
     to the third are needed), ``slopes`` whether the residual's x-derivatives are (a moving wheel, the length).
     A Numba structure reference (runtime.compiled._Fields): read its fields into locals before a loop."""
 
-    fields = ("dM", "dC", "dK", "dKc", "dCc", "dm", "dk1", "dc1", "dPs", "dx0", "dV", "shape", "dw2", "dD", "dT", "rho",
-              "dG", "minus_slopes", "dT_minus", "vehicle", "nonzero", "modal", "table", "moving", "shapes", "slopes")
+    fields = {**dict.fromkeys(("dM", "dC", "dK", "dKc", "dCc"), F3),
+              **dict.fromkeys(("dm", "dk1", "dc1", "dPs", "dx0"), F2), "dV": F1, "shape": F2, "dw2": F2, "dD": F2,
+              "dT": F3, "rho": F1, "dG": F1, "minus_slopes": F2, "dT_minus": F3, "vehicle": B1, "nonzero": B2,
+              "modal": B1, "table": B1, **dict.fromkeys(("moving", "shapes", "slopes"), types.boolean)}
 
 
 class Probes(_Fields):
     """The rail probes: positions, Phi(x_p) (N, np), its parameter derivatives (P, N, np), and their Hermite
     elements and bases for the FE track's residual."""
 
-    fields = ("x", "Phi", "dPhi", "element", "basis")
+    fields = {"x": F1, "Phi": F2, "dPhi": F3, "element": I1, "basis": F2}
 
 
 for _proxy, _type in ((Directions, _DirectionsType), (Probes, _ProbesType)):
-    structref.define_proxy(_proxy, _type, _proxy.fields)
+    _define_proxy(_proxy, _type)
 
 
 @numba.njit(cache=True)

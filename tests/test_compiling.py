@@ -59,16 +59,17 @@ STEPPER = textwrap.dedent("""
     sc = scenario.load({scenario!r}).replaced({{"solver.duration": 0.02}})
     ds = runtime.simulate(sc, progress=False)
     print(hashlib.sha256(ds.wheel_load.values.tobytes() + ds.carbody_acceleration.values.tobytes()).hexdigest())
-    print(len(compiled._operator._cache._cache_file._load_index()))
-    print(sum(compiled._operator._cache_hits.values()))
+    print(len(compiled._operator._cache._cache_file._load_index()), len(compiled._advance._cache._cache_file._load_index()))
+    print(sum(compiled._advance._cache_hits.values()), len(compiled._advance.signatures))
 """)
 
 
-def test_the_first_run_compiles_on_two_cores_what_the_stepper_then_loads(tmp_path):
-    """A first run (an empty Numba cache) compiles _operator in a second process (runtime.compiling.alongside)
-    with the signature that _advance's compilation asks for: it has one entry in the cache, not a second one
-    compiled where the first did not fit, and _advance's compilation loads it from there. The results equal a
-    run with everything cached, to the bit."""
+def test_the_first_run_compiles_ahead_on_two_cores_what_the_stepper_then_loads(tmp_path):
+    """A first run (an empty Numba cache) compiles the stepper ahead, in another process, while it sets up
+    (runtime.compiling.ahead), and that process compiles _operator in a third (alongside), all with the signatures
+    that the run calls them with: each has one entry in the cache, not a second one compiled where the first did
+    not fit, and the run loads _advance from there rather than compiling it. The results equal a run with
+    everything cached, to the bit."""
 
     root = Path(__file__).resolve().parent.parent
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
@@ -78,7 +79,7 @@ def test_the_first_run_compiles_on_two_cores_what_the_stepper_then_loads(tmp_pat
     for done in runs:
         assert done.returncode == 0, done.stderr
     (first, entries, loaded), (again, _, _) = (done.stdout.split("\n")[:3] for done in runs)
-    assert entries == "1" and loaded == "1"
+    assert entries == "1 1" and loaded == "1 1"
     assert first == again
 
 
