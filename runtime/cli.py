@@ -268,32 +268,37 @@ def _derive(args) -> int:
 
 
 def _simulate(args) -> int:
-    from runtime import results, scenario
-    from runtime.simulation import simulate
+    from runtime import scenario
+    from runtime.compiled import compile_ahead
 
     sc = scenario.load(args.scenario)
-    for warning in sc.irregularity.warnings:
-        print(f"warning: {warning}", file=sys.stderr)
-    _check_room(sc.record_bytes, Path(args.out).parent if args.out else Path(tempfile.gettempdir()),
-                "--out" if args.out else "the scratch file (no --out)")
-    seconds = sc.steps * sc.step_seconds
-    if seconds > 60 and not args.quiet:  # a long run says up front what it will take
-        print(f"vtsgen simulate: about {sc.steps:.3g} steps x {sc.step_seconds * 1e6:.3g} us = {seconds / 60:.3g} min "
-              f"(an estimate for this kind of machine); records about {sc.record_bytes / 2**30:.3g} GiB", file=sys.stderr)
-    with tempfile.TemporaryDirectory(prefix="vtsgen-") as scratch:
-        if args.out is None:  # stream to a scratch file all the same: memory stays bounded however long the run
-            with immediate():
-                ds = simulate(sc, progress=not args.quiet, out=Path(scratch) / "run.nc")
-        else:  # streams to --out, moved into place at the end of the command
-            ds = simulate(sc, progress=not args.quiet, out=args.out)
-        peaks = results.summary(ds)
-        if args.summary:
-            results.write_json(peaks, args.summary)
-        if not args.quiet:  # the indices first: the figures take seconds more
-            print(results.format_summary(peaks), flush=True)
-        if args.plot:
-            results.plot(ds, args.plot, peaks)
-        ds.close()
+    with compile_ahead(sc, sc.track):  # a first run's stepper compiles while the rest is imported and set up
+        from runtime import results
+        from runtime.simulation import simulate
+
+        for warning in sc.irregularity.warnings:
+            print(f"warning: {warning}", file=sys.stderr)
+        _check_room(sc.record_bytes, Path(args.out).parent if args.out else Path(tempfile.gettempdir()),
+                    "--out" if args.out else "the scratch file (no --out)")
+        seconds = sc.steps * sc.step_seconds
+        if seconds > 60 and not args.quiet:  # a long run says up front what it will take
+            print(f"vtsgen simulate: about {sc.steps:.3g} steps x {sc.step_seconds * 1e6:.3g} us = "
+                  f"{seconds / 60:.3g} min (an estimate for this kind of machine); records about "
+                  f"{sc.record_bytes / 2**30:.3g} GiB", file=sys.stderr)
+        with tempfile.TemporaryDirectory(prefix="vtsgen-") as scratch:
+            if args.out is None:  # stream to a scratch file all the same: memory stays bounded however long the run
+                with immediate():
+                    ds = simulate(sc, progress=not args.quiet, out=Path(scratch) / "run.nc")
+            else:  # streams to --out, moved into place at the end of the command
+                ds = simulate(sc, progress=not args.quiet, out=args.out)
+            peaks = results.summary(ds)
+            if args.summary:
+                results.write_json(peaks, args.summary)
+            if not args.quiet:  # the indices first: the figures take seconds more
+                print(results.format_summary(peaks), flush=True)
+            if args.plot:
+                results.plot(ds, args.plot, peaks)
+            ds.close()
     return 0
 
 

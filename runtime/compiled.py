@@ -329,16 +329,18 @@ def stepper_kernels(hertz: bool) -> tuple[tuple, str]:
     return ((_advance_hertz,), "the stepper with Hertz contact") if hertz else ((_advance,), "the stepper")
 
 
-def compile_stepper(hertz: bool) -> None:
+def compile_stepper(hertz: bool, ready=lambda: None) -> None:
     """Compiles and caches the stepper that CompiledStepper.advance calls, for the signature it calls it with:
     its rows and slots C-contiguous float64 arrays, its counts int64, the types that _Fields declares. Without
     Hertz contact, on two cores: a second process compiles _operator (``third`` the literal False, as _step
     calls it), and caches it, while this one compiles _rhs, _solve, _newmark_update and _mode_sum, and then
     _advance itself, with _operator loaded from the cache once that process has ended
     (runtime.compiling.alongside). The halves take about as long; _advance's own compilation, last, stays
-    serial: LLVM optimises and emits its whole call tree once more."""
+    serial: LLVM optimises and emits its whole call tree once more. ``ready()`` is called when what is left
+    runs on one core (runtime.compiling.ahead)."""
     count, structs = types.int64, (Vehicle.numba_type(), Track.numba_type(), STEP, Work.numba_type())
     if hertz:
+        ready()
         _advance_hertz.compile((F1, F2, F1, F1, F1, count) + structs + (F1, F1, I1) + (F2,) * 6 + (I1,))
         return
     with alongside(lambda: _operator.compile((F1,) + structs + (types.literal(False),))) as wait:
@@ -347,6 +349,7 @@ def compile_stepper(hertz: bool) -> None:
         _newmark_update.compile((F1,) * 4 + (count, STEP))
         _mode_sum.compile((F2, F1, count, F1))
         wait()
+    ready()
     _advance.compile((F1, F2, F2, F2, F1, F1, F1, count) + structs + (I1,) + (F2,) * 5)
 
 
@@ -357,7 +360,7 @@ def compile_ahead(sc, track):
     if track_kernel(track, correction=False) is None:
         return contextlib.nullcontext()
     hertz = sc.contact is not None
-    return ahead(*stepper_kernels(hertz), lambda: compile_stepper(hertz))
+    return ahead(*stepper_kernels(hertz), lambda ready: compile_stepper(hertz, ready))
 
 
 def _offsets(names) -> np.ndarray:

@@ -14,6 +14,7 @@ import contextlib
 import hashlib
 import json
 import os
+import select
 import signal
 import sys
 import threading
@@ -125,16 +126,27 @@ _ahead: dict = {}  # what -> (wait, start, record) of a compilation running ahea
 @contextlib.contextmanager
 def ahead(dispatchers, what: str, compile_all):
     """While the body runs (a run's set-up and the run), another process compiles the compiled functions
-    ``dispatchers`` by ``compile_all()``, which caches them on disk (alongside), when Numba has none of them
-    cached: a first run's compilation starts with its set-up rather than after it. The notice is said at
-    once; first_call(dispatchers, what) then waits for that process, and its call loads them from the cache.
-    Where the other process fails, or cannot be forked, first_call compiles them as without it."""
+    ``dispatchers`` by ``compile_all(ready)``, which caches them on disk (alongside), when Numba has none of them
+    cached: a first run's compilation starts before its set-up rather than after it. compile_all calls
+    ``ready()`` once what is left of it runs on one core (it compiles on two first): the body waits for that,
+    since its set-up would only slow the compilation down on a 2-core machine. The notice is said at once;
+    first_call(dispatchers, what) then waits for that process, and its call loads them from the cache. Where
+    the other process fails, or cannot be forked, first_call compiles them as without it."""
     if what in _ahead or all(_cached(d) for d in dispatchers) or not _can_fork():
         yield
         return
-    record = _notice(what)
-    with alongside(compile_all) as wait:
-        _ahead[what] = (wait, time.monotonic(), record)
+    record, start = _notice(what), time.monotonic()
+    said, say = os.pipe()
+
+    def compile_and_say():
+        os.close(said)
+        compile_all(lambda: os.write(say, b"."))
+
+    with alongside(compile_and_say) as wait:
+        os.close(say)
+        select.select([said], [], [], 300.0)  # the word, or the end of the other process (its end of the pipe)
+        os.close(said)
+        _ahead[what] = (wait, start, record)
         try:
             yield
         finally:

@@ -130,3 +130,40 @@ def test_a_second_process_that_does_not_end_is_killed_at_the_wait():
     assert done.returncode == 0, done.stderr
     left, waited = done.stdout.rsplit(" ", 1)
     assert left == "none left" and 0.5 <= float(waited) < 10
+
+
+AHEAD = textwrap.dedent("""
+    import sys, time
+    import numba
+    sys.path.insert(0, {folder!r})
+    import tiny
+    from runtime import compiling
+
+    def compile_all(ready):  # the part on two cores, then the rest on one
+        time.sleep(1.0)
+        ready()
+        time.sleep(2.0)
+        tiny.twice.compile((numba.float64,))  # the argument types, as the call looks them up
+
+    start = time.monotonic()
+    with compiling.ahead((tiny.twice,), "the tiny kernel", compile_all):
+        began = time.monotonic() - start
+        with compiling.first_call((tiny.twice,), "the tiny kernel") as compiles:
+            value = tiny.twice(2.0)
+        print(began, time.monotonic() - start, compiles, value, sum(tiny.twice._cache_hits.values()))
+""")
+
+
+def test_a_compilation_ahead_lets_the_body_go_on_at_its_word_and_its_first_call_load_it(tmp_path):
+    """runtime.compiling.ahead: the body (a run's set-up) waits until the other process says that what is left of
+    its compilation runs on one core, then goes on beside it; the first call waits for that process to end, and
+    loads what it compiled from the cache, compiling nothing itself."""
+    (tmp_path / "tiny.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run([sys.executable, "-c", AHEAD.format(folder=str(tmp_path))], capture_output=True, text=True,
+                          env=env, cwd=root, timeout=120)
+    assert done.returncode == 0, done.stderr
+    began, called, compiles, value, hits = done.stdout.split()
+    assert 1.0 <= float(began) < 2.5 and float(called) >= 3.0  # went on at the word; the call waited for the end
+    assert (compiles, value, hits) == ("False", "4.0", "1")
