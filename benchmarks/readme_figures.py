@@ -114,11 +114,8 @@ def sweep() -> list[str]:
 def first_run() -> list[str]:
     import first_run as first
 
-    r = first.measure()
-    compiled = ", ".join(f"{what} {s:.0f} s" for what, s in r["compile"].items()) or "nothing"
-    return [f"First run of the README's main job after a fresh install, empty caches: its table after "
-            f"{r['first_table']:.1f} s, the whole command {r['first']:.1f} s (compiling: {compiled}); the same command "
-            f"again: {r['again_table']:.1f} s and {r['again']:.1f} s."]
+    return ["First run of the README's main job after a fresh install, empty caches, 5 times: "
+            + first.describe(first.measure(5)) + "."]
 
 
 def tests() -> list[str]:
