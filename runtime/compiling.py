@@ -4,8 +4,9 @@
 :func:`first_call` wraps such a call. When Numba has no cached build of the function, a one-line notice names
 what compiles and how long it took the last time on this machine; the time it takes is kept in
 ``$VTSGEN_CACHE/compile_times.json`` for the next notice (a fresh install, a new Python or a change of the
-source compile again). :func:`alongside` lets a second core compile part of a call tree meanwhile, and
-:func:`drop_stale_builds` keeps the cache from running a kernel built from another version of the sources.
+source compile again). :func:`ahead` starts such a compilation in another process before the run's set-up,
+:func:`alongside` lets a second core compile part of a call tree meanwhile, and :func:`drop_stale_builds` keeps
+the cache from running a kernel built from another version of the sources.
 """
 
 from __future__ import annotations
@@ -185,13 +186,12 @@ def first_call(dispatchers, what: str):
     if pending is not None:
         wait, start, record = pending
         wait()
-        if all(_cached(d) for d in dispatchers):
-            record(time.monotonic() - start)
-            yield False
-            return
     if all(_cached(d) for d in dispatchers):
+        if pending is not None:
+            record(time.monotonic() - start)
         yield False
         return
-    record = _notice(what) if pending is None else pending[2]
+    if pending is None:
+        record = _notice(what)
     with event.install_timer("numba:compile", record):
         yield True
