@@ -272,7 +272,7 @@ def _simulate(args) -> int:
     from runtime.compiled import compile_ahead
 
     sc = scenario.load(args.scenario)
-    with compile_ahead(sc, sc.track):  # a first run's stepper compiles while the rest is imported and set up
+    with compile_ahead(sc):  # a first run's stepper compiles while the rest is imported and set up
         from runtime import results
         from runtime.simulation import simulate
 

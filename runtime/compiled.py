@@ -353,11 +353,11 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> None:
     _advance.compile((F1, F2, F2, F2, F1, F1, F1, count) + structs + (I1,) + (F2,) * 5)
 
 
-def compile_ahead(sc, track):
-    """runtime.compiling.ahead for the stepper that a run of scenario ``sc`` on ``track`` (its first segment's)
-    will call, when that is a CompiledStepper (default_stepper): while the run's set-up goes on here, another
-    process compiles it (compile_stepper)."""
-    if track_kernel(track, correction=False) is None:
+def compile_ahead(sc):
+    """runtime.compiling.ahead for the stepper that a run of scenario ``sc`` will call, when that is a
+    CompiledStepper (default_stepper; a following track's segments are models of the kind of sc.track): while
+    the run's set-up goes on here, another process compiles it (compile_stepper)."""
+    if track_kernel(sc.track, correction=False) is None:
         return contextlib.nullcontext()
     hertz = sc.contact is not None
     return ahead(*stepper_kernels(hertz), lambda ready: compile_stepper(hertz, ready))

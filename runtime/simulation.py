@@ -107,10 +107,10 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
     sc = scenario_module.load(scenario)
     plan = segments(sc)
     with contextlib.ExitStack() as stack:  # with ``out``: a temporary file, renamed onto out at the end
-        if stepper is default_stepper:  # a first run compiles the stepper while the run is set up
+        if stepper is default_stepper:  # a first run compiles the stepper while it is set up (unless the command has)
             from runtime.compiled import compile_ahead
 
-            stack.enter_context(compile_ahead(sc, plan[0].track))
+            stack.enter_context(compile_ahead(sc))
         steppers = Steppers(sc, stepper)
         step = steppers(plan[0])
         coupling = step.coupling
