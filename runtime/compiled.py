@@ -137,14 +137,15 @@ class Track(_Fields):
 
 
 class Work(_Fields):
-    """Per-step arrays: shapes and their x-derivatives at the wheels (N, W), Lambda^-1 Phi, the Hermite shapes
-    and their x-derivatives wheel-major (4, W, N), R, the W x W system (factors in place, or T with Hertz
-    contact) and its pivots, each wheel's element and Hermite basis (values, first and second x-derivatives),
-    scratch rows of the sine recurrence, and the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
-    (k = 0, 1, 2)."""
+    """Per-step arrays: the reference positions x0 of the points (the wheels, or probes) and their positions x = x0
+    + shift of the step, the shapes and their x-derivatives there wheel-major (W, N) (Phi[w, n] = Phi_n(x_w)), the
+    beam's sin(k_n x0_w) and cos(k_n x0_w) (W, N; empty for a Hermite track) and the rows cos(k_n shift),
+    sin(k_n shift) of a step, R, the W x W system (factors in place, or T with Hertz contact) and its pivots, each
+    point's element and Hermite basis (values, first and second x-derivatives), and the Gram matrices G_k =
+    (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2)."""
 
-    fields = {**dict.fromkeys(("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi"), F2), "columns": F3, "R": F2, "system": F2,
-              "pivots": I1, "element": I1, "basis": F2, "scratch": F2, "gram": F3}
+    fields = {"x0": F1, "x": F1, **dict.fromkeys(("Phi", "dPhi", "ddPhi", "d3Phi", "sines", "cosines", "turns"), F2),
+              "R": F2, "system": F2, "pivots": I1, "element": I1, "basis": F2, "gram": F3}
 
 
 def _define_proxy(proxy, type_class) -> None:
@@ -258,11 +259,18 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
     return vehicle, track, step
 
 
-def work(N: int, W: int) -> Work:
-    arrays = {name: np.zeros((N, W)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi", "LPhi")}
-    return Work(**arrays, columns=np.zeros((4, W, N)), R=np.zeros((W, W)), system=np.zeros((W, W)),
-                pivots=np.zeros(W, dtype=np.int64), element=np.full(W, -1), basis=np.zeros((W, 12)),
-                scratch=np.zeros((6, W)), gram=np.zeros((3, W, W)))
+def work(track: Track, x0) -> Work:
+    """The per-step arrays of the points at the reference positions x0 (track coordinates) on ``track``."""
+    x0 = np.array(x0, dtype=float)
+    N, W = track.Lam.size, x0.size
+    sines = cosines = np.zeros((0, 0))
+    if track.kind == SINE:  # k_n = n pi / L
+        phase = x0[:, None] * (np.arange(1, N + 1) * np.pi / track.params[1])
+        sines, cosines = np.sin(phase), np.cos(phase)
+    arrays = {name: np.zeros((W, N)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi")}
+    return Work(x0=x0, x=x0.copy(), **arrays, sines=sines, cosines=cosines, turns=np.zeros((2, N)),
+                R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
+                element=np.full(W, -1), basis=np.zeros((W, 12)), gram=np.zeros((3, W, W)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -293,7 +301,7 @@ class CompiledStepper(StructuredStepper):
         out = {"u": np.empty((rows.size, c.size)), "acc": np.empty((rows.size, c.nq + c.N * rates)),
                "vel": np.empty((rows.size, c.N * rates)), "P": np.empty((rows.size, c.W)), "z": np.empty((rows.size, c.W))}
         u, v, a = u.copy(), v.copy(), a.copy()
-        wk = work(c.N, c.W)
+        wk = work(self.track, self.vehicle.x0)
         hertz = c.contact is not None
         with first_call(*stepper_kernels(hertz)) as compiles:
             if compiles:
@@ -420,21 +428,6 @@ def _block_matmul_add(A, G, out, blocks):
                 f = A[i, j]
                 for c in range(n):
                     out[i, c] += f * G[j, c]
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _scaled_transpose(A, r, out):
-    """out[j, i] = A[i, j] r[i], by 4 x 4 blocks (unrolled, so that they vectorise), the edges entry by entry."""
-    n, m = A.shape
-    for i in range(0, n - 3, 4):
-        r0, r1, r2, r3 = r[i], r[i + 1], r[i + 2], r[i + 3]
-        for j in range(0, m - 3, 4):
-            for k in range(4):
-                out[j + k, i], out[j + k, i + 1] = A[i, j + k] * r0, A[i + 1, j + k] * r1
-                out[j + k, i + 2], out[j + k, i + 3] = A[i + 2, j + k] * r2, A[i + 3, j + k] * r3
-    for i in range(n):
-        for j in range(m - m % 4 if i < n - n % 4 else 0, m):
-            out[j, i] = A[i, j] * r[i]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -605,51 +598,58 @@ def _lu_solve_transposed(A, pivots, b):
 
 # --- the track at the wheels -------------------------------------------------------------------------
 
-@numba.njit(cache=True)
-def _shapes(x, trk, derivatives, third, wk):
-    """Phi[n, w] = Phi_n(x_w), with ``derivatives`` Phi' and Phi'', with ``third`` Phi''' too; zero outside
-    0 <= x <= length. The sine recurrence runs over the modes with the wheels innermost (vectorised). For
-    Hermite shapes each wheel's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1,
-    theta_e+1, then their x-derivatives) go to ``wk.element`` and ``wk.basis``; the shapes are written wheel by
-    wheel into ``wk.columns`` and transposed by blocks (written into the (N, W) arrays directly, a column at a
-    time, they cost about twice as much within a step)."""
-    Phi, dPhi, ddPhi, d3Phi, element, basis = wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi, wk.element, wk.basis
-    N, W = Phi.shape
-    params = trk.params
-    length = params[1]
+@numba.njit(cache=True, fastmath=_FAST)
+def _shapes(shift, trk, derivatives, third, wk):
+    """The shapes at the points x = x0 + shift (wk.x0; the positions into wk.x): Phi[w, n] = Phi_n(x_w), with
+    ``derivatives`` Phi' and Phi'', with ``third`` the third x-derivative too; zero outside 0 <= x <= length. Each
+    point's row is one contiguous loop over the modes (vectorised). Beam: c sin(k_n (x0_w + shift)) = c (sin(k_n
+    x0_w) cos(k_n shift) + cos(k_n x0_w) sin(k_n shift)), from the points' wk.sines and wk.cosines and the step's
+    rows cos(k_n shift), sin(k_n shift) (wk.turns, by the angle-sum recurrence over n). Hermite track: each
+    point's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1, theta_e+1, then their first and
+    second x-derivatives) go to ``wk.element`` and ``wk.basis``, and the shapes are those combinations of the rail
+    nodes' mode values and slopes."""
+    Phi, dPhi, ddPhi, d3Phi, element, basis, x, x0 = (wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi, wk.element, wk.basis,
+                                                      wk.x, wk.x0)
+    W, N = Phi.shape
+    length = trk.params[1]
     derivatives = derivatives or third
+    for w in range(W):
+        x[w] = x0[w] + shift
     if trk.kind == SINE:
-        amp, two_cos, s_prev, s_n, c_prev, c_n = (wk.scratch[0], wk.scratch[1], wk.scratch[2], wk.scratch[3],
-                                                  wk.scratch[4], wk.scratch[5])
-        for w in range(W):
-            theta = np.pi * x[w] / length
-            amp[w] = params[0] if 0.0 <= x[w] <= length else 0.0
-            two_cos[w], s_n[w], s_prev[w], c_n[w], c_prev[w] = 2.0 * np.cos(theta), np.sin(theta), 0.0, np.cos(theta), 1.0
+        amp, sines, cosines, turn_c, turn_s = trk.params[0], wk.sines, wk.cosines, wk.turns[0], wk.turns[1]
+        step = np.pi * shift / length
+        c1, s1 = np.cos(step), np.sin(step)
+        c, s = c1, s1
         for n in range(N):
-            k = (n + 1) * np.pi / length
-            for w in range(W):
-                Phi[n, w] = amp[w] * s_n[w]
-                t = two_cos[w] * s_n[w] - s_prev[w]
-                s_prev[w], s_n[w] = s_n[w], t
+            turn_c[n], turn_s[n] = c, s
+            c, s = c * c1 - s * s1, s * c1 + c * s1
+        for w in range(W):
+            a = amp if 0.0 <= x[w] <= length else 0.0
+            S, C, p = sines[w], cosines[w], Phi[w]
+            for n in range(N):
+                p[n] = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
             if derivatives:
-                for w in range(W):
-                    dPhi[n, w] = amp[w] * k * c_n[w]
-                    ddPhi[n, w] = -k * k * Phi[n, w]
-                    t = two_cos[w] * c_n[w] - c_prev[w]
-                    c_prev[w], c_n[w] = c_n[w], t
+                dp, ddp, d3p = dPhi[w], ddPhi[w], d3Phi[w]
+                for n in range(N):
+                    k = (n + 1) * np.pi / length
+                    dp[n] = a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
+                    ddp[n] = -k * k * p[n]
                 if third:
-                    for w in range(W):
-                        d3Phi[n, w] = -k * k * dPhi[n, w]
+                    for n in range(N):
+                        k = (n + 1) * np.pi / length
+                        d3p[n] = -k * k * dp[n]
         return
     nodes, values, slopes = trk.nodes, trk.values, trk.slopes
-    c0, c1, c2, c3 = wk.columns[0], wk.columns[1], wk.columns[2], wk.columns[3]  # wheel-major, then transposed
     for w in range(W):
+        p, dp, ddp, d3p = Phi[w], dPhi[w], ddPhi[w], d3Phi[w]
         if x[w] < 0.0 or x[w] > length:
-            c0[w] = 0.0
-            c1[w] = 0.0
-            c2[w] = 0.0
-            c3[w] = 0.0
-            basis[w] = 0.0
+            for n in range(N):
+                p[n] = 0.0
+                dp[n] = 0.0
+                ddp[n] = 0.0
+                d3p[n] = 0.0
+            for j in range(12):
+                basis[w, j] = 0.0
             element[w] = -1
             continue
         e, top = 0, nodes.size - 2  # the element: nodes[e] <= x < nodes[e + 1] by bisection, the last one closed
@@ -668,21 +668,17 @@ def _shapes(x, trk, derivatives, third, wk):
         b = basis[w]
         b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7] = h00, h10 * h, h01, h11 * h, d00, d10, d01, d11
         b[8], b[9], b[10], b[11] = e00, e10, e01, e11
+        a0, b0, a1, b1 = values[e], slopes[e], values[e + 1], slopes[e + 1]
         for n in range(N):
-            a0, b0, a1, b1 = values[e, n], slopes[e, n], values[e + 1, n], slopes[e + 1, n]
-            c0[w, n] = h00 * a0 + h10 * h * b0 + h01 * a1 + h11 * h * b1
-            if derivatives:
-                c1[w, n] = d00 * a0 + d10 * b0 + d01 * a1 + d11 * b1
-                c2[w, n] = e00 * a0 + e10 * b0 + e01 * a1 + e11 * b1
-            if third:
-                c3[w, n] = 12 * (a0 - a1) / h**3 + 6 * (b0 + b1) / h**2
-    one = np.ones(W)
-    _scaled_transpose(c0, one, Phi)
-    if derivatives:
-        _scaled_transpose(c1, one, dPhi)
-        _scaled_transpose(c2, one, ddPhi)
-    if third:
-        _scaled_transpose(c3, one, d3Phi)
+            p[n] = h00 * a0[n] + h10 * h * b0[n] + h01 * a1[n] + h11 * h * b1[n]
+        if derivatives:
+            for n in range(N):
+                dp[n] = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
+                ddp[n] = e00 * a0[n] + e10 * b0[n] + e01 * a1[n] + e11 * b1[n]
+        if third:
+            f0, f1 = 12 / h**3, 6 / h**2
+            for n in range(N):
+                d3p[n] = f0 * (a0[n] - a1[n]) + f1 * (b0[n] + b1[n])
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -822,31 +818,26 @@ def _grams(x, trk, wk, derivatives):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _at_positions(x, trk, s, wk, derivatives, third):
-    """The track at the wheel positions x: the shapes (their x-derivatives with ``derivatives``, the third
-    with ``third``), the residual R, Lambda^-1 Phi and the Gram matrices (_grams; G1, G2 with
+def _at_positions(shift, trk, s, wk, derivatives, third):
+    """The track at the wheel positions x = wk.x0 + shift (into wk.x): the shapes (their x-derivatives with
+    ``derivatives``, the third with ``third``), the residual R and the Gram matrices (_grams; G1, G2 with
     ``derivatives``)."""
-    _shapes(x, trk, derivatives, third, wk)
+    _shapes(shift, trk, derivatives, third, wk)
     if s.correction:
-        _residual(x, trk, wk)
-    Phi, LPhi, inv_lam = wk.Phi, wk.LPhi, trk.inv_lam
-    N, W = Phi.shape
-    for n in range(N):
-        for w in range(W):
-            LPhi[n, w] = Phi[n, w] * inv_lam[n]
-    _grams(x, trk, wk, derivatives)
+        _residual(wk.x, trk, wk)
+    _grams(wk.x, trk, wk, derivatives)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _operator(x, veh, trk, s, wk, third):
-    """Everything the solve needs at the wheel positions x: the shapes (with their derivatives in the full
-    formulation, and Phi''' with ``third``), R, Lambda^-1 Phi, and the LU factors of the W x W system
+def _operator(shift, veh, trk, s, wk, third):
+    """Everything the solve needs at the wheel positions x = wk.x0 + shift: the shapes (with their derivatives in
+    the full formulation, and Phi''' with ``third``), R, the Gram matrices, and the LU factors of the W x W system
     M_z = I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
     (runtime.coupling.StructuredStepper). In the paper's formulation without the correction (``s.symmetric``),
     M_z = X H with H = X^-1 + G0 symmetric positive definite: the Cholesky factor of H instead."""
     full = s.e != 0.0
-    _at_positions(x, trk, s, wk, full, third)
-    W = x.size
+    _at_positions(shift, trk, s, wk, full, third)
+    W = wk.x.size
     system, wheels, G0, G1, G2 = wk.system, veh.wheels, wk.gram[0], wk.gram[1], wk.gram[2]
     if s.symmetric:
         for i in range(W):
@@ -890,7 +881,7 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
             b_A[b, n] = modal[b, n] + D[n] * modal[B + b, n]
     W, m, c1 = w.shape[1], veh.m, veh.c1
     at_wheels = np.empty((2 * B, W))  # (Phi^T mu_A, Phi^T cu_A)
-    _times(modal, wk.Phi, at_wheels, 1.0, 0.0)
+    _times_T(modal, wk.Phi, at_wheels, 1.0, 0.0)
     mu_q, cu_q = np.empty((B, nq)), np.empty((B, nq))
     for b in range(B):
         for k in range(nq):
@@ -905,7 +896,7 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
         for j in range(W):
             w[b, j] += m[j] * at_wheels[b, j] + c1[j] * at_wheels[B + b, j]
     if s.e != 0.0:
-        _times(modal[B:], wk.dPhi, at_wheels[:B], 1.0, 0.0)
+        _times_T(modal[B:], wk.dPhi, at_wheels[:B], 1.0, 0.0)
         for b in range(B):
             for j in range(W):
                 w[b, j] += 2.0 * s.V * m[j] * at_wheels[b, j]
@@ -933,9 +924,9 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     for b in range(B):
         for n in range(N):
             c[b, n] = b_A[b, n] * inv_lam[n]
-    _times(c, wk.Phi, Pc, 1.0, 0.0)
+    _times_T(c, wk.Phi, Pc, 1.0, 0.0)
     if full:
-        _times(c, wk.dPhi, P1c, 1.0, 0.0)
+        _times_T(c, wk.dPhi, P1c, 1.0, 0.0)
     if s.symmetric:
         _rows_dot(veh.Xinv, P_k, wheels, wheels, AS_IS, force, 1.0, 0.0)
         for b in range(B):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
@@ -950,21 +941,21 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         _rows_dot(veh.X, Pc, wheels, wheels, AS_IS, force, -1.0, 1.0)
         if full:
             _rows_dot(veh.X2, P1c, wheels, wheels, AS_IS, force, -1.0, 1.0)
-            _times(c, wk.ddPhi, at, 1.0, 0.0)
+            _times_T(c, wk.ddPhi, at, 1.0, 0.0)
             for b in range(B):
                 for j in range(W):
                     force[b, j] -= s.V * s.V * m[j] * at[b, j]
         if s.correction:
             _rows_dot(veh.Xd, b_d, wheels, wheels, AS_IS, force, -1.0, 1.0)
         _lu_solve_rows(wk.system, wk.pivots, force)
+    _times(force, wk.Phi, A, 1.0, 0.0)
     for b in range(B):
         for n in range(N):
-            A[b, n] = c[b, n]
+            A[b, n] = c[b, n] + inv_lam[n] * A[b, n]
         for k in range(y.shape[1]):
             q[b, k] = y[b, k]
         for j in range(W):
             at[b, j] = Pc[b, j]
-    _times_T(force, wk.LPhi, A, 1.0, 1.0)
     _times_T(force, wk.gram[0], at, 1.0, 1.0)
     _rows_dot(veh.Z, at, dofs, wheels, AS_IS, q, 1.0, 1.0)
     if s.correction:
@@ -984,16 +975,16 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
 
 
 @numba.njit(cache=True, fastmath=_FAST, inline="always")
-def _step(x, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
-    """One compatibility step from the state (u, v, a) (1-d) to the wheel positions x: _operator (the shapes'
+def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
+    """One compatibility step from the state (u, v, a) (1-d) to the wheel positions wk.x0 + shift: _operator (the shapes'
     third derivative with ``third``), _rhs with the state-free loads (f_q += Kc r + V Cc r',
     w += P_s - k1 r - V c1 r' - V^2 m r'') and _solve; the new [q; A; d] into ``new``, the wheel forces into P.
     Returns whether the solution is finite. Inlined into its callers (Numba IR): compiled on its own, its
     whole call tree would be optimised once more for it, seconds of the first compilation."""
-    N, W, n = trk.Lam.size, x.size, u.size
+    N, W, n = trk.Lam.size, wk.x0.size, u.size
     f_q, w, b_A, b_d = np.empty((1, nq)), np.empty((1, W)), np.empty((1, N)), np.zeros((1, W))
     q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
-    _operator(x, veh, trk, s, wk, third)
+    _operator(shift, veh, trk, s, wk, third)
     _rhs(veh, trk, s, wk, u.reshape((1, n)), v.reshape((1, n)), a.reshape((1, n)), nq, f_q, w, b_A)
     for k in range(nq):
         f_q[0, k] += load_q[k]
@@ -1029,7 +1020,12 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
     at_bar, at1_bar, force_bar, t_w = np.empty((K, W)), np.empty((K, W)), np.empty((K, W)), np.empty((K, W))
     # q = y + Z (Phi^T c + G0 P) + Zk d + e V Zc (Phi'^T c + G1 P),  A = c + Lambda^-1 Phi P,  d = R P + b_d
     _rows_dot(veh.Z, q_bar, dofs, wheels, TRANSPOSED, at_bar, 1.0, 0.0)
-    _times(A_bar, wk.LPhi, force_bar, 1.0, 0.0)
+    inv_lam = trk.inv_lam
+    scaled = np.empty(A_bar.shape)  # Lambda^-1 A_bar
+    for k in range(K):
+        for n in range(inv_lam.size):
+            scaled[k, n] = inv_lam[n] * A_bar[k, n]
+    _times_T(scaled, wk.Phi, force_bar, 1.0, 0.0)
     _times(at_bar, wk.gram[0], force_bar, 1.0, 1.0)
     if s.correction:
         _rows_dot(veh.Zk, q_bar, dofs, wheels, TRANSPOSED, bd_bar, 1.0, 0.0)
@@ -1059,17 +1055,16 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
     for k in range(K):
         for n in range(A_bar.shape[1]):
             bA_bar[k, n] = A_bar[k, n]  # c_bar, made Lambda^-1 c_bar below
-    _times_T(at_bar, wk.Phi, bA_bar, 1.0, 1.0)
+    _times(at_bar, wk.Phi, bA_bar, 1.0, 1.0)
     if full:
         _rows_dot(veh.X2, force_bar, wheels, wheels, TRANSPOSED, at1_bar, -1.0, 1.0)
-        _times_T(at1_bar, wk.dPhi, bA_bar, 1.0, 1.0)
+        _times(at1_bar, wk.dPhi, bA_bar, 1.0, 1.0)
         for k in range(K):
             for j in range(W):
                 t_w[k, j] = -s.V * s.V * veh.m[j] * force_bar[k, j]
-        _times_T(t_w, wk.ddPhi, bA_bar, 1.0, 1.0)
+        _times(t_w, wk.ddPhi, bA_bar, 1.0, 1.0)
     if s.correction:
         _rows_dot(veh.Xd, force_bar, wheels, wheels, TRANSPOSED, bd_bar, -1.0, 1.0)
-    inv_lam = trk.inv_lam
     for k in range(K):  # c = Lambda^-1 b_A
         for n in range(inv_lam.size):
             bA_bar[k, n] *= inv_lam[n]
@@ -1098,13 +1093,13 @@ def _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, lam):
             m_w[k, j] = m[j] * w_bar[k, j]
             t_w[k, j] += c1[j] * w_bar[k, j]
     mu_A, cu_A = bA_bar.copy(), np.empty((K, N))
-    _times_T(m_w, wk.Phi, mu_A, 1.0, 1.0)
+    _times(m_w, wk.Phi, mu_A, 1.0, 1.0)
     for k in range(K):
         for n in range(N):
             cu_A[k, n] = D[n] * bA_bar[k, n]
-    _times_T(t_w, wk.Phi, cu_A, 1.0, 1.0)
+    _times(t_w, wk.Phi, cu_A, 1.0, 1.0)
     if s.e != 0.0:
-        _times_T(m_w, wk.dPhi, cu_A, 2.0 * s.V, 1.0)
+        _times(m_w, wk.dPhi, cu_A, 2.0 * s.V, 1.0)
     for b in range(K):
         u_bar, v_bar, a_bar = lam[b, 0], lam[b, 1], lam[b, 2]
         for k in range(nq):
@@ -1156,9 +1151,8 @@ def _at_wheels(wk, u, v, a, nq, full, every, out):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _mode_sum(Phi, x, offset, out):
-    """out = Phi^T x[offset:offset + N] for Phi (N, W): BLAS's matrix-vector product (reading Phi once, about
-    two thirds of the time of loops that add each row of Phi into out, a third at W = 8)."""
-    np.dot(x[offset:offset + Phi.shape[0]], Phi, out)
+    """out[w] = sum_n Phi[w, n] x[offset + n] for Phi (W, N): BLAS's matrix-vector product."""
+    np.dot(Phi, x[offset:offset + Phi.shape[1]], out)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -1188,12 +1182,10 @@ def _advance(times, r, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u
     out_vel.shape[1] modes, the wheel forces of the step's solve and the wheels z = Phi^T A + d + r); returns
     the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
-    new, x, z, P = np.empty(u.size), np.empty(W), np.empty(W), np.empty(W)
+    new, z, P = np.empty(u.size), np.empty(W), np.empty(W)
     row = 0
     for i in range(times.size):
-        for j in range(W):
-            x[j] = veh.x0[j] + s.V * times[i]
-        if not _step(x, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
+        if not _step(s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
@@ -1223,10 +1215,10 @@ def _record(row, u, v, a, nq, P, z, out_u, out_acc, out_vel, out_P, out_z):
 # --- the step with Hertz contact -------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _operator_hertz(x, veh, trk, s, wk, third):
-    """The shapes (derivatives with ``third``), R, Lambda^-1 Phi and, in wk.system, the flexibility the
+def _operator_hertz(shift, veh, trk, s, wk, third):
+    """The shapes at wk.x0 + shift (derivatives with ``third``), R, the Gram matrices and, in wk.system, the flexibility the
     wheels and the rail show to the contact forces in a step, T = X^-1 + Phi^T Lambda^-1 Phi + R."""
-    _at_positions(x, trk, s, wk, third, third)
+    _at_positions(shift, trk, s, wk, third, third)
     T, Xinv, G0, R = wk.system, veh.Xinv, wk.gram[0], wk.R
     for i in range(T.shape[0]):  # loops, not assignments of arrays to slices (compiled.py's note)
         for j in range(T.shape[1]):
@@ -1273,16 +1265,17 @@ def _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b):
     inv_lam = trk.inv_lam
     for n in range(b_A.size):
         L_b[n] = b_A[n] * inv_lam[n]
-    return np.dot(L_b, wk.Phi)
+    return np.dot(wk.Phi, L_b)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z):
+def _finish_hertz(veh, trk, wk, y, z_k, L_b, P, q, A, z):
     """The rest of the Hertz step once the contact forces P are known: A = L_b + Lambda^-1 Phi P,
     z = z_k - X^-1 P, q = y + Z z."""
-    np.dot(wk.LPhi, P, A)
+    np.dot(P, wk.Phi, A)
+    inv_lam = trk.inv_lam
     for n in range(A.size):
-        A[n] += L_b[n]
+        A[n] = L_b[n] + inv_lam[n] * A[n]
     t_w = np.empty(P.size)
     _block_dot(veh.Xinv, P, t_w, veh.wheels, veh.wheels, AS_IS, 1.0, 0.0)
     for w in range(z.size):
@@ -1292,9 +1285,9 @@ def _finish_hertz(veh, wk, y, z_k, L_b, P, q, A, z):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _step_hertz(x, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, new):
+def _step_hertz(shift, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, new):
     """One step of StructuredStepper._hertz_step (see there for the equations) from (u, v, a): _operator_hertz
-    at the wheel positions x (the shapes' derivatives with ``third``), _rhs_hertz with the static loads,
+    at the wheel positions wk.x0 + shift (the shapes' derivatives with ``third``), _rhs_hertz with the static loads,
     _eliminate_hertz, the contact solve delta + T P(delta) = c, c = delta_s + z_k - Phi^T L_b - r
     (runtime.contact.solve_compression), and _finish_hertz: the contact forces into P and the new
     [q; A; z; delta] into ``new``. Returns 0, 1 when the state became non-finite, 2 when the contact
@@ -1303,7 +1296,7 @@ def _step_hertz(x, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, ne
     W, N = veh.x0.size, trk.Lam.size
     n = nq + N + W
     f_q, f_z, b_A, y, z_k, L_b = np.empty(nq), np.empty(W), np.empty(N), np.empty(nq), np.empty(W), np.empty(N)
-    _operator_hertz(x, veh, trk, s, wk, third)
+    _operator_hertz(shift, veh, trk, s, wk, third)
     _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A)
     f_z += veh.Ps
     at_wheels = _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b)
@@ -1313,7 +1306,7 @@ def _step_hertz(x, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P, ne
     k = 2.0 / G**1.5
     for w in range(W):
         P[w] = k * delta[w] ** 1.5 if delta[w] > 0.0 else 0.0
-    _finish_hertz(veh, wk, y, z_k, L_b, P, new[:nq], new[nq:nq + N], new[nq + N:n])
+    _finish_hertz(veh, trk, wk, y, z_k, L_b, P, new[:nq], new[nq:nq + N], new[nq + N:n])
     if not np.isfinite(np.sum(new[:n])):
         return 1
     for w in range(W):
@@ -1332,8 +1325,7 @@ def _advance_hertz(times, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, rows,
     P, new = np.empty(W), np.empty(u.size)
     row = 0
     for i in range(times.size):
-        failed = _step_hertz(veh.x0 + s.V * times[i], r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, False, P,
-                             new)
+        failed = _step_hertz(s.V * times[i], r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, False, P, new)
         if failed:
             status[0] = failed
             return i

@@ -238,7 +238,7 @@ class Sweeps:
     def _work(self):
         from runtime.compiled import work
 
-        return work(self.coupling.N, self.coupling.W)
+        return work(self.track, self.vehicle.x0)
 
     def _inputs(self, steps: np.ndarray):
         """The irregularity at the wheels (r, r', r'', r''') and the state-free loads of the steps ``steps``."""
@@ -341,9 +341,9 @@ class Sweeps:
         V, dV = c.train.speed, self.directions.dV
         x = c.train.x0 - c.origin
         wk = self._work()
-        compiled._shapes(x, self.track, True, True, wk)
+        compiled._shapes(0.0, self.track, True, True, wk)
         A = u[nq:nq + N]
-        d1, d2, d3 = A @ wk.dPhi, A @ wk.ddPhi, A @ wk.d3Phi
+        d1, d2, d3 = wk.dPhi @ A, wk.ddPhi @ A, wk.d3Phi @ A
         r, r1, r2, r3, _, _ = self._inputs(np.zeros(1))
         alpha, beta, gamma = self.directions.shape.T
         dx = self.directions.dx0
@@ -658,10 +658,10 @@ def _probes(sc, coupling, dirs, track):
 
     x = np.asarray(sc.probes, dtype=float) - coupling.origin  # track coordinates
     n = x.size
-    wk = compiled.work(coupling.N, max(n, 1))
+    wk = compiled.work(track, x if n else np.zeros(1))
     if n:
-        compiled._shapes(x, track, True, False, wk)
-    Phi, dPhi = wk.Phi[:, :n].copy(), wk.dPhi[:, :n].copy()
+        compiled._shapes(0.0, track, True, False, wk)
+    Phi, dPhi = wk.Phi[:n].T.copy(), wk.dPhi[:n].T.copy()  # (N, n) each
     alpha, gamma = dirs.shape[:, 0], dirs.shape[:, 2]
     derivative = alpha[:, None, None] * Phi[None] + gamma[:, None, None] * (x[None, None, :] * dPhi[None])
     return Probes(x=x, Phi=Phi, dPhi=derivative, element=wk.element[:n], basis=wk.basis[:n])

@@ -237,10 +237,10 @@ def _probe_residual_derivative(x, dx, trk, probes, dirs, j, S_p, dR_p):
 @numba.njit(cache=True, fastmath=_FAST)
 def _loaded_modes(x, wk, P, shapes, loaded):
     """What the directions' modal loads dPhi P share: loaded = (Phi P, Phi' P, Phi' (x P))."""
-    np.dot(wk.Phi, P, loaded[0])
+    np.dot(P, wk.Phi, loaded[0])
     if shapes:
-        np.dot(wk.dPhi, P, loaded[1])
-        np.dot(wk.dPhi, x * P, loaded[2])
+        np.dot(P, wk.dPhi, loaded[1])
+        np.dot(x * P, wk.dPhi, loaded[2])
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -251,7 +251,7 @@ def _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A):
         for n in range(L_A.size):
             L_A[n] += alpha * loaded[0, n] + b * loaded[1, n] + gamma * loaded[2, n]
     if np.any(dirs.dx0[j] != 0.0):
-        L_A += np.dot(wk.dPhi, dirs.dx0[j] * P)
+        L_A += np.dot(dirs.dx0[j] * P, wk.dPhi)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -347,7 +347,7 @@ def _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y):
 @numba.njit(cache=True, fastmath=_FAST)
 def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
     """The transpose of the state-linear part of compiled._wheels' P: adds P_bar's adjoint to the state's."""
-    N, W = wk.Phi.shape
+    W, N = wk.Phi.shape
     t_q, t_u = np.empty(nq), np.empty(nq)
     _block_dot(veh.Kc, P_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
     _block_dot(veh.Cc, P_bar, t_u, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
@@ -355,7 +355,7 @@ def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
         u_bar[k] += t_q[k]
         v_bar[k] += t_u[k]
     z_bar, zd_bar, zdd_bar = -veh.k1 * P_bar, -veh.c1 * P_bar, -veh.m * P_bar
-    z_A, zd_A, zdd_A = np.dot(wk.Phi, z_bar), np.dot(wk.Phi, zd_bar), np.dot(wk.Phi, zdd_bar)
+    z_A, zd_A, zdd_A = np.dot(z_bar, wk.Phi), np.dot(zd_bar, wk.Phi), np.dot(zdd_bar, wk.Phi)
     for n in range(N):
         u_bar[nq + n] += z_A[n]
         v_bar[nq + n] += zd_A[n]
@@ -363,8 +363,8 @@ def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
     for w in range(W):
         u_bar[nq + N + w] += z_bar[w]
     if s.e != 0.0:
-        u_A = s.V * np.dot(wk.dPhi, zd_bar) + s.V * s.V * np.dot(wk.ddPhi, zdd_bar)
-        v_A = 2 * s.V * np.dot(wk.dPhi, zdd_bar)
+        u_A = s.V * np.dot(zd_bar, wk.dPhi) + s.V * s.V * np.dot(zdd_bar, wk.ddPhi)
+        v_A = 2 * s.V * np.dot(zdd_bar, wk.dPhi)
         for n in range(N):
             u_bar[nq + n] += u_A[n]
             v_bar[nq + n] += v_A[n]
@@ -439,7 +439,7 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
     """At one state of time t (the start): the pseudo-loads of every direction (``loads``, rows L_q | L_w |
     L_A | L_d), the signals y and, for the tangents (du, dv, da) (P, size), their derivatives dY (P, ny)."""
     W = veh.x0.size
-    _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+    _operator(s.V * t, veh, trk, s, wk, dirs.shapes)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -466,15 +466,14 @@ def primal(times, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, r
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
-        x = veh.x0 + s.V * times[i]
-        if not _step(x, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
+        if not _step(s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         if states.shape[0] == times.size:
             for k in range(u.size):
                 states[i, 0, k], states[i, 1, k], states[i, 2, k] = u[k], v[k], a[k]
         if row < rows.size and rows[row] == i:
-            _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
+            _signals(wk.x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1
     return -1
 
@@ -520,7 +519,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     row = 0
     for i in range(times.size):
         t = times[i]
-        if not _step(veh.x0 + s.V * t, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], dirs.shapes, new, P):
+        if not _step(s.V * t, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], dirs.shapes, new, P):
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
@@ -627,7 +626,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
     for i in range(times.size - 1, 0, -1):
         t = times[i]
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
-        _operator(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+        _operator(s.V * t, veh, trk, s, wk, dirs.shapes)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         for k in range(K):
@@ -704,9 +703,9 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
         P[w] = k * d**1.5 if d > 0.0 else 0.0
         D[w] = 1.5 * k * np.sqrt(d) if d > 0.0 else 0.0
     A = u[nq:nq + N]
-    prod[0] = np.dot(A, wk.Phi)
+    prod[0] = np.dot(wk.Phi, A)
     if dirs.shapes:
-        prod[1] = np.dot(A, wk.dPhi)
+        prod[1] = np.dot(wk.dPhi, A)
     plus_k, plus_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
@@ -740,7 +739,7 @@ def _tangent_hertz(veh, trk, s, wk, nq, du, dv, da, L, D, lu, pivots, new):
     at_wheels = _eliminate_hertz(veh, trk, wk, f_q, f_z, b_A, y, z_k, L_b)
     c = L[n:n + W] + z_k - at_wheels - np.dot(wk.system, p_G)
     _lu_solve(lu, pivots, c)
-    _finish_hertz(veh, wk, y, z_k, L_b, D * c + p_G, new[:nq], new[nq:nq + N], new[nq + N:n])
+    _finish_hertz(veh, trk, wk, y, z_k, L_b, D * c + p_G, new[:nq], new[nq:nq + N], new[nq + N:n])
     for w in range(W):
         new[n + w] = c[w]
 
@@ -776,12 +775,12 @@ def _step_T_hertz(veh, trk, s, wk, nq, new_bar, D, lu, pivots, loads, u_bar, v_b
     z_bar += t_w
     y_bar = q_bar.copy()
     _block_dot(veh.Xinv, z_bar, t_w, veh.wheels, veh.wheels, TRANSPOSED, 1.0, 0.0)  # z = z_k - X^-1 P, A = L_b + Lambda^-1 Phi P
-    P_bar = np.dot(A_bar, wk.LPhi) - t_w
+    P_bar = np.dot(wk.Phi, trk.inv_lam * A_bar) - t_w
     c_bar = new_bar[n:] + D * P_bar  # dP = D ddelta + p_G
     pG_bar = P_bar.copy()
     _lu_solve_transposed(lu, pivots, c_bar)  # ddelta = (I + T D)^-1 c
     zk_bar = z_bar + c_bar  # c = L_delta + z_k - Phi^T L_b - T p_G
-    Lb_bar = A_bar - np.dot(wk.Phi, c_bar)
+    Lb_bar = A_bar - np.dot(c_bar, wk.Phi)
     pG_bar -= np.dot(c_bar, wk.system)
     fz_bar = np.empty(W)
     _block_dot(veh.Xinv, zk_bar, fz_bar, veh.wheels, veh.wheels, TRANSPOSED, 1.0, 0.0)  # z_k = X^-1 (f_z + Gq^T y)
@@ -802,7 +801,7 @@ def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes,
                   y, dY):
     """at_time with Hertz contact; also the contact stiffness D at the state."""
     W = veh.x0.size
-    _operator_hertz(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+    _operator_hertz(s.V * t, veh, trk, s, wk, dirs.shapes)
     P = np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -824,8 +823,7 @@ def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s,
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
-        x = veh.x0 + s.V * times[i]
-        failed = _step_hertz(x, r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, False, P, new)
+        failed = _step_hertz(s.V * times[i], r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, False, P, new)
         if failed:
             status[0] = failed
             return i
@@ -837,7 +835,7 @@ def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s,
             for k in range(u.size):
                 states[i, 0, k], states[i, 1, k], states[i, 2, k] = u[k], v[k], a[k]
         if row < rows.size and rows[row] == i:
-            _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
+            _signals(wk.x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1
     return -1
 
@@ -858,7 +856,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
     row = 0
     for i in range(times.size):
         t = times[i]
-        failed = _step_hertz(veh.x0 + s.V * t, r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, dirs.shapes, P, new)
+        failed = _step_hertz(s.V * t, r[i], u, v, a, nq, veh, trk, s, wk, delta_s, hertz, dirs.shapes, P, new)
         if failed:
             status[0] = failed
             return i
@@ -900,7 +898,7 @@ def adjoint_hertz(times, dr, states, nq, veh, trk, s, wk, dirs, probes, carbody,
     for i in range(times.size - 1, 0, -1):
         t = times[i]
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
-        _operator_hertz(veh.x0 + s.V * t, veh, trk, s, wk, dirs.shapes)
+        _operator_hertz(s.V * t, veh, trk, s, wk, dirs.shapes)
         _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, dr[i], delta_s, hertz[0], P, D, prod,
                         slopes_plus, slopes_minus, loads, R_p, S_p, y)
         _contact_factor(wk, D, lu, pivots)

@@ -163,8 +163,8 @@ def random_step(data, seed=0):
     sc = scenario.load(data)
     coupling, newmark = build(sc)
     veh, trk, s = compiled.run_constants(coupling, newmark, StructuredStepper(coupling, newmark))
-    wk = compiled.work(coupling.N, coupling.W)
-    compiled._operator(veh.x0 + s.V * 0.03, veh, trk, s, wk, True)
+    wk = compiled.work(trk, veh.x0)
+    compiled._operator(s.V * 0.03, veh, trk, s, wk, True)
     return np.random.default_rng(seed), coupling, veh, trk, s, wk
 
 

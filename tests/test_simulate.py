@@ -483,13 +483,14 @@ def test_gram_matrices_from_the_table_equal_the_modal_sums(length, modes):
                             track={"length": length, "modes": modes}))
     coupling, newmark = build(sc)
     stepper = compiled.CompiledStepper(coupling, newmark)
-    wk, x0 = compiled.work(coupling.N, coupling.W), stepper.vehicle.x0
+    x0 = stepper.vehicle.x0
+    wk = compiled.work(stepper.track, x0)
     errors, scales = np.zeros(3), np.zeros(3)
     for shift in np.concatenate([np.linspace(-40.0, length + 10.0, 23), -x0, length - x0]):
-        x = x0 + shift  # the wheels move together (the difference terms are constants of the run)
-        compiled._at_positions(x, stepper.track, stepper.step_constants, wk, True, False)
+        # the wheels move together (the difference terms are constants of the run)
+        compiled._at_positions(shift, stepper.track, stepper.step_constants, wk, True, False)
         for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
-            exact = shapes.T @ wk.LPhi
+            exact = shapes @ (wk.Phi * stepper.track.inv_lam).T
             errors[k] = max(errors[k], np.abs(wk.gram[k] - exact).max())
             scales[k] = max(scales[k], np.abs(exact).max())
     assert np.all(errors <= 1e-10 * scales), errors / scales

@@ -500,8 +500,8 @@ def test_gram_matrices_from_the_rail_flexibility_equal_the_modal_sums(tmp_path, 
     coupling, newmark = build(sc)
     stepper = compiled.CompiledStepper(coupling, newmark)
     x = np.concatenate([[-1.0, 0.0, 1e-3, 10.0, 29.999, 30.0, 31.0], np.random.default_rng(0).uniform(0.0, 30.0, 9)])
-    wk = compiled.work(coupling.N, x.size)
-    compiled._at_positions(x, stepper.track, stepper.step_constants, wk, True, False)
+    wk = compiled.work(stepper.track, x)
+    compiled._at_positions(0.0, stepper.track, stepper.step_constants, wk, True, False)
     for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
-        exact = shapes.T @ wk.LPhi
+        exact = shapes @ (wk.Phi * stepper.track.inv_lam).T
         assert np.abs(wk.gram[k] - exact).max() < 1e-12 * np.abs(exact).max(), k
