@@ -419,18 +419,6 @@ def _block_dot(A, x, out, rows, cols, transpose, scale, beta):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _block_matmul_add(A, G, out, blocks):
-    """out += A G for A square and block diagonal with blocks blocks[k]:blocks[k+1] (rows and columns)."""
-    n = G.shape[1]
-    for k in range(blocks.size - 1):
-        for i in range(blocks[k], blocks[k + 1]):
-            for j in range(blocks[k], blocks[k + 1]):
-                f = A[i, j]
-                for c in range(n):
-                    out[i, c] += f * G[j, c]
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _times(X, A, out, alpha, beta):
     """out = alpha X A + beta out for X (B, n) and A (n, m), beta 0 (out not read) or 1: BLAS's matrix-vector
     product row by row for B < 4 (it reads A once: a third of the time of loops that add each row of A into
@@ -499,8 +487,13 @@ def _rows_dot(A, X, rows, cols, transpose, out, alpha, beta):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _lu_factor(A, pivots):
-    """A = P^T L U in place (partial pivoting, rows swapped whole; L unit lower below the diagonal)."""
+    """A = P^T L U in place (partial pivoting, rows swapped whole; L unit lower below the diagonal). Each
+    elimination updates whole rows, those entries left of the diagonal too (what they hold then is rounding
+    residue): a loop of fixed length W vectorises without remainders, where the trailing rows' shrinking lengths
+    left most of the work to scalar remainder loops (about ten times as long at W = 32). The multipliers are
+    kept aside meanwhile and written below the diagonal at the end; the entries of U are computed as before."""
     n = A.shape[0]
+    L = np.zeros((n, n))
     for k in range(n):
         p = k
         for i in range(k + 1, n):
@@ -510,13 +503,18 @@ def _lu_factor(A, pivots):
         if p != k:
             for j in range(n):
                 A[k, j], A[p, j] = A[p, j], A[k, j]
+                L[k, j], L[p, j] = L[p, j], L[k, j]
         inv = 1.0 / A[k, k]
+        top = A[k]
         for i in range(k + 1, n):
             f = A[i, k] * inv
-            A[i, k] = f
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= f * A[k, j]
+            L[i, k] = f
+            row = A[i]
+            for j in range(n):
+                row[j] -= f * top[j]
+    for i in range(n):
+        for j in range(i):
+            A[i, j] = L[i, j]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -833,8 +831,9 @@ def _operator(shift, veh, trk, s, wk, third):
     """Everything the solve needs at the wheel positions x = wk.x0 + shift: the shapes (with their derivatives in
     the full formulation, and Phi''' with ``third``), R, the Gram matrices, and the LU factors of the W x W system
     M_z = I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
-    (runtime.coupling.StructuredStepper). In the paper's formulation without the correction (``s.symmetric``),
-    M_z = X H with H = X^-1 + G0 symmetric positive definite: the Cholesky factor of H instead."""
+    (runtime.coupling.StructuredStepper), a row at a time in one pass (X, X2, Xd block diagonal by car). In the
+    paper's formulation without the correction (``s.symmetric``), M_z = X H with H = X^-1 + G0 symmetric positive
+    definite: the Cholesky factor of H instead."""
     full = s.e != 0.0
     _at_positions(shift, trk, s, wk, full, third)
     W = wk.x.size
@@ -845,19 +844,19 @@ def _operator(shift, veh, trk, s, wk, third):
                 system[i, j] = veh.Xinv[i, j] + G0[i, j]
         cholesky(system)
         return
-    for i in range(W):
-        for j in range(W):
-            system[i, j] = 1.0 if i == j else 0.0
-    _block_matmul_add(veh.X, G0, system, wheels)
-    if full:
-        _block_matmul_add(veh.X2, G1, system, wheels)
-        m = veh.m
-        for i in range(W):
-            f = s.V * s.V * m[i]
-            for j in range(W):
-                system[i, j] += f * G2[i, j]
-    if s.correction:
-        _block_matmul_add(veh.Xd, wk.R, system, wheels)
+    X, X2, Xd, R, m, VV = veh.X, veh.X2, veh.Xd, wk.R, veh.m, s.V * s.V
+    f1, fd = 1.0 if full else 0.0, s.correction  # the terms' weights (G1, G2 and R are zero when not formed)
+    for k in range(wheels.size - 1):  # X, X2, Xd block diagonal by car
+        for i in range(wheels[k], wheels[k + 1]):
+            row = system[i]
+            g = VV * m[i] * f1
+            for c in range(W):
+                row[c] = g * G2[i, c]
+            row[i] += 1.0
+            for j in range(wheels[k], wheels[k + 1]):
+                a, b, d = X[i, j], f1 * X2[i, j], fd * Xd[i, j]
+                for c in range(W):
+                    row[c] += a * G0[j, c] + b * G1[j, c] + d * R[j, c]
     _lu_factor(system, wk.pivots)
 
 
