@@ -650,13 +650,17 @@ def _shapes(shift, trk, derivatives, third, wk):
                 basis[w, j] = 0.0
             element[w] = -1
             continue
-        e, top = 0, nodes.size - 2  # the element: nodes[e] <= x < nodes[e + 1] by bisection, the last one closed
-        while e < top:
-            mid = (e + top + 1) // 2
-            if nodes[mid] <= x[w]:
-                e = mid
-            else:
-                top = mid - 1
+        e, top = element[w], nodes.size - 2  # the element: nodes[e] <= x < nodes[e + 1], the last one closed:
+        if e >= 0 and e < top and nodes[e + 1] <= x[w] < nodes[e + 2]:  # the point's last one or the next
+            e += 1
+        elif not (e >= 0 and nodes[e] <= x[w] and (x[w] < nodes[e + 1] or e == top)):  # else by bisection
+            e = 0
+            while e < top:
+                mid = (e + top + 1) // 2
+                if nodes[mid] <= x[w]:
+                    e = mid
+                else:
+                    top = mid - 1
         h = nodes[e + 1] - nodes[e]
         t = (x[w] - nodes[e]) / h
         h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
@@ -667,12 +671,15 @@ def _shapes(shift, trk, derivatives, third, wk):
         b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7] = h00, h10 * h, h01, h11 * h, d00, d10, d01, d11
         b[8], b[9], b[10], b[11] = e00, e10, e01, e11
         a0, b0, a1, b1 = values[e], slopes[e], values[e + 1], slopes[e + 1]
-        for n in range(N):
-            p[n] = h00 * a0[n] + h10 * h * b0[n] + h01 * a1[n] + h11 * h * b1[n]
-        if derivatives:
+        g10, g11 = h10 * h, h11 * h
+        if derivatives:  # the four rows read once for the three shapes
             for n in range(N):
+                p[n] = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
                 dp[n] = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
                 ddp[n] = e00 * a0[n] + e10 * b0[n] + e01 * a1[n] + e11 * b1[n]
+        else:
+            for n in range(N):
+                p[n] = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
         if third:
             f0, f1 = 12 / h**3, 6 / h**2
             for n in range(N):

@@ -236,6 +236,7 @@ class Sweeps:
         return self.sc.following.crossing(old, new)
 
     def _work(self):
+        """The kernel's per-step arrays for the wheels of the current segment (their positions are the Work's)."""
         from runtime.compiled import work
 
         return work(self.track, self.vehicle.x0)
@@ -418,11 +419,11 @@ class Sweeps:
         for norm, p in enumerate((2.0, P_NORM)):
             phi, slope = _phi(y0[None, :], p)
             square[norm], cross[norm] = self.window[0] * phi[0], (self.window[0] * slope[0])[:, None] * dY0.T
-        wk = self._work()
         with threadpool_limits(limits=1):
             for crossing, i0, n in self._chunks("tangent"):
                 if crossing is not None:  # into the next segment of a following track: the state and its tangents
                     u, v, a, du, dv, da = (np.ascontiguousarray(x) for x in carry(crossing, c.nq, u, v, a, du, dv, da))
+                wk = self._work()  # of the chunk's segment
                 steps = i0 + 1 + np.arange(n)
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 window = np.ascontiguousarray(self.window[steps[rows] // sc.every])
@@ -453,7 +454,6 @@ class Sweeps:
         ys = np.zeros((records, len(y0)))
         ys[0] = y0
         checkpoints = {0: np.stack([u, v, a])}
-        wk = self._work()
         with threadpool_limits(limits=1):
             state = checkpoints[0].copy()
             for crossing, i0, n in self._chunks("primal"):
@@ -481,6 +481,7 @@ class Sweeps:
                 self._primal(steps[1:], state, np.zeros(0, dtype=np.int64), np.zeros((0, len(y0))), states[1:])
                 recorded = np.where(steps % sc.every == 0, steps // sc.every, -1).astype(np.int64)
                 r, dr, ddr, r3, _, _ = self._inputs(steps)
+                wk = self._work()  # of the chunk's segment
                 if self.hertz:
                     tangent.adjoint_hertz(steps * sc.dt, dr, states, c.nq, self.vehicle, self.track, self.step, wk,
                                           self.directions, self.probes, self.carbody, *self.contact, recorded,
