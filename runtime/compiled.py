@@ -141,11 +141,13 @@ class Work(_Fields):
     + shift of the step, the shapes and their x-derivatives there wheel-major (W, N) (Phi[w, n] = Phi_n(x_w)), the
     beam's sin(k_n x0_w) and cos(k_n x0_w) (W, N; empty for a Hermite track) and the rows cos(k_n shift),
     sin(k_n shift) of a step, R, the W x W system (factors in place, or T with Hertz contact) and its pivots, each
-    point's element and Hermite basis (values, first and second x-derivatives), and the Gram matrices G_k =
-    (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2)."""
+    point's element and Hermite basis (values, first and second x-derivatives), the Gram matrices G_k =
+    (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2), and on a Hermite track the blocks of the rail's flexibility and
+    residual flexibility between the wheels' elements and the elements they are of (``near``, ``held``: _hold)."""
 
     fields = {"x0": F1, "x": F1, **dict.fromkeys(("Phi", "dPhi", "ddPhi", "d3Phi", "sines", "cosines", "turns"), F2),
-              "R": F2, "system": F2, "pivots": I1, "element": I1, "basis": F2, "gram": F3}
+              "R": F2, "system": F2, "pivots": I1, "element": I1, "basis": F2, "gram": F3, "near": types.float64[:, :, :, ::1],
+              "held": I1}
 
 
 def _define_proxy(proxy, type_class) -> None:
@@ -264,13 +266,15 @@ def work(track: Track, x0) -> Work:
     x0 = np.array(x0, dtype=float)
     N, W = track.Lam.size, x0.size
     sines = cosines = np.zeros((0, 0))
+    near = np.zeros((2, 4 * W, 4, W) if track.kind == HERMITE else (2, 0, 4, 0))
     if track.kind == SINE:  # k_n = n pi / L
         phase = x0[:, None] * (np.arange(1, N + 1) * np.pi / track.params[1])
         sines, cosines = np.sin(phase), np.cos(phase)
     arrays = {name: np.zeros((W, N)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi")}
     return Work(x0=x0, x=x0.copy(), **arrays, sines=sines, cosines=cosines, turns=np.zeros((2, N)),
                 R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
-                element=np.full(W, -1), basis=np.zeros((W, 12)), gram=np.zeros((3, W, W)))
+                element=np.full(W, -1), basis=np.zeros((W, 12)), gram=np.zeros((3, W, W)), near=near,
+                held=np.full(W, -2))
 
 
 class CompiledStepper(StructuredStepper):
@@ -703,17 +707,53 @@ def hermite_table(s, h, values, slopes, derivative):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def hermite_form(G, element, basis, i, offset, j):
-    """h_i^T G h_j over the rail DOFs of the elements of wheels i and j: h_j = basis[j, 0:4] (the Hermite
-    values), h_i = basis[i, offset:offset + 4] (offset 4: its x-derivatives)."""
-    p, q = 2 * element[i], 2 * element[j]
-    value = 0.0
-    for a in range(4):
-        t = 0.0
+def _hold(trk, wk, correction):
+    """Hermite track: wk.near[0] (and wk.near[1] with ``correction``) hold the 4 x 4 blocks of the rail DOFs'
+    flexibility F (and residual flexibility) between the wheels' elements, near[m, 4 i + a, b, j] = M[p_i + a,
+    p_j + b] (p_w = 2 element_w; zero for a wheel off the section), so that the Gram matrices and R are
+    contiguous loops over the wheels (_near_forms). A wheel's rows and columns are copied when it enters an element
+    (wk.held: the element each wheel's blocks are of), about every h / (V dt) steps a wheel."""
+    element, held, near = wk.element, wk.held, wk.near
+    W = element.size
+    for i in range(W):
+        if element[i] == held[i]:
+            continue
+        p = 2 * element[i]
+        for m in range(2 if correction else 1):
+            M = trk.flexibility if m == 0 else trk.residual
+            for j in range(W):
+                q = 2 * element[j]
+                on = element[i] >= 0 and element[j] >= 0
+                for a in range(4):
+                    for b in range(4):
+                        near[m, 4 * i + a, b, j] = M[p + a, q + b] if on else 0.0
+                        near[m, 4 * j + b, a, i] = M[q + b, p + a] if on else 0.0
+        held[i] = element[i]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _near_forms(near, basis, out, rows):
+    """out[k][i, j] = h_i^(k)T M_ij h_j for k < rows, M_ij the block of wheels i, j in ``near`` (_hold, one of its
+    two) and h_w^(k) the k-th x-derivative of wheel w's Hermite basis (basis[w, 4 k: 4 k + 4]): first s[r, j] =
+    sum_b near[r, b, j] h_j[b] for every row r, then out[k][i, j] = sum_a h_i^(k)[a] s[4 i + a, j], each a loop
+    over the wheels j."""
+    W = basis.shape[0]
+    s, h = np.empty((4 * W, W)), np.empty((4, W))
+    for j in range(W):
         for b in range(4):
-            t += G[p + a, q + b] * basis[j, b]
-        value += basis[i, offset + a] * t
-    return value
+            h[b, j] = basis[j, b]
+    h0, h1, h2, h3 = h[0], h[1], h[2], h[3]
+    for r in range(4 * W):
+        n0, n1, n2, n3, row = near[r, 0], near[r, 1], near[r, 2], near[r, 3], s[r]
+        for j in range(W):
+            row[j] = n0[j] * h0[j] + n1[j] * h1[j] + n2[j] * h2[j] + n3[j] * h3[j]
+    for k in range(rows):
+        G = out[k]
+        for i in range(W):
+            h0, h1, h2, h3 = basis[i, 4 * k], basis[i, 4 * k + 1], basis[i, 4 * k + 2], basis[i, 4 * k + 3]
+            s0, s1, s2, s3, g = s[4 * i], s[4 * i + 1], s[4 * i + 2], s[4 * i + 3], G[i]
+            for j in range(W):
+                g[j] = h0 * s0[j] + h1 * s1[j] + h2 * s2[j] + h3 * s3[j]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -721,8 +761,8 @@ def _residual(x, trk, wk):
     """wk.R[i, j] = R(x_i, x_j), zero for a wheel off the section. Beam: T(x_i - x_j) - T(x_i + x_j), the
     first term ``trk.difference`` (constant while the wheels move together), the second from the table of T
     (hermite_table, inlined); Hermite track: h_i^T G h_j, G the rail DOFs' residual flexibility and h_w the
-    basis of wheel w."""
-    R, element, basis, difference, residual = wk.R, wk.element, wk.basis, trk.difference, trk.residual
+    basis of wheel w (_near_forms)."""
+    R, basis, difference, residual = wk.R, wk.basis, trk.difference, trk.residual
     W = x.size
     if trk.kind == SINE:
         length, h = trk.params[1], trk.params[2]
@@ -742,12 +782,7 @@ def _residual(x, trk, wk):
                 R[i, j] = value
                 R[j, i] = value
         return
-    for i in range(W):
-        for j in range(i, W):
-            on = element[i] >= 0 and element[j] >= 0
-            value = hermite_form(residual, element, basis, i, 0, j) if on else 0.0
-            R[i, j] = value
-            R[j, i] = value
+    _near_forms(wk.near[1], basis, R.reshape((1, W, W)), 1)
 
 
 # --- the compatibility step ----------------------------------------------------------------------
@@ -802,24 +837,7 @@ def _grams(x, trk, wk, derivatives):
                     g = D2[i, j] - _blend(table, k, 2, w0, w1, w2, w3, w4, w5)
                     G2[i, j], G2[j, i] = g, g
         return
-    element, basis = wk.element, wk.basis
-    for i in range(W):
-        for j in range(W):
-            if element[i] < 0 or element[j] < 0:
-                G0[i, j], G1[i, j], G2[i, j] = 0.0, 0.0, 0.0
-                continue
-            p, q = 2 * element[i], 2 * element[j]
-            g0, g1, g2 = 0.0, 0.0, 0.0
-            for a in range(4):
-                f = 0.0  # (F h_j)_a
-                for b in range(4):
-                    f += table[p + a, q + b] * basis[j, b]
-                g0 += basis[i, a] * f
-                g1 += basis[i, 4 + a] * f
-                g2 += basis[i, 8 + a] * f
-            G0[i, j] = g0
-            if derivatives:
-                G1[i, j], G2[i, j] = g1, g2
+    _near_forms(wk.near[0], wk.basis, wk.gram, 3 if derivatives else 1)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -828,6 +846,8 @@ def _at_positions(shift, trk, s, wk, derivatives, third):
     ``derivatives``, the third with ``third``), the residual R and the Gram matrices (_grams; G1, G2 with
     ``derivatives``)."""
     _shapes(shift, trk, derivatives, third, wk)
+    if trk.kind == HERMITE:
+        _hold(trk, wk, s.correction)
     if s.correction:
         _residual(wk.x, trk, wk)
     _grams(wk.x, trk, wk, derivatives)

@@ -44,9 +44,9 @@ from numba.experimental import structref
 
 from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
                               _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
-                              _lu_solve, _lu_solve_transposed, _newmark_update, _operator, _operator_hertz, _rhs,
-                              _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step, _step_hertz, _wheels,
-                              hermite_form, hermite_table)
+                              _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _operator,
+                              _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step,
+                              _step_hertz, _wheels, hermite_table)
 
 @structref.register
 class _DirectionsType(_FieldsType):
@@ -122,7 +122,8 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
     """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j)
     (symmetric), out_minus[i, j] = dT/ds at s = x_i - x_j (T even: antisymmetric; constant as the wheels move
     together, dirs.minus_slopes), and the Hermite weights of x_i + x_j (plus_k, plus_w; k = -1 for a wheel off
-    the section) for the tables' tangents; Hermite track: out_plus[i, j] = h_i'^T G h_j."""
+    the section) for the tables' tangents; Hermite track: out_plus[i, j] = h_i'^T G h_j (G's blocks held in wk.near
+    by the operator)."""
     W = x.size
     length, minus_slopes = trk.params[1], dirs.minus_slopes
     if trk.kind == SINE:
@@ -140,11 +141,11 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
                 out_plus[i, j], out_plus[j, i] = plus, plus
                 out_minus[i, j], out_minus[j, i] = minus, -minus
         return
-    element, basis, residual = wk.element, wk.basis, trk.residual
+    forms = np.empty((2, W, W))  # h_i^T G h_j, h_i'^T G h_j (compiled._near_forms, the residual's blocks)
+    _near_forms(wk.near[1], wk.basis, forms, 2)
     for i in range(W):
         for j in range(W):
-            on = element[i] >= 0 and element[j] >= 0
-            out_plus[i, j] = hermite_form(residual, element, basis, i, 4, j) if on else 0.0
+            out_plus[i, j] = forms[1, i, j]
             out_minus[i, j] = 0.0
 
 
