@@ -57,7 +57,7 @@ def steps() -> list[str]:
     count = beam["count"]
     total = sum(count["flops"].values())
     lines += ["", f"Work of the default step on the beam: {total / 1e3:.0f} kflop and {count['bytes'] / 2**10:.0f} KiB over "
-              f"the (N, W) arrays; achieved {total / m['compiled'] / 1e9:.1f} GFlop/s.", "",
+              f"the (W, N) arrays; achieved {total / m['compiled'] / 1e9:.1f} GFlop/s.", "",
               "| term | kflop |", "|---|---|"] + [f"| {term} | {f / 1e3:.1f} |" for term, f in count["flops"].items()]
     ballasted = simulate_steps.ballasted_against_fe(4000)
     lines.append(f"Ballasted track's step: {us(ballasted['ballasted'])} against {us(ballasted['fe'])} for the FE "

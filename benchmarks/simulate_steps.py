@@ -85,19 +85,20 @@ def prepared(stepper_class, sc):
 
 def step_count(coupling) -> dict:
     """The work of one default step on the beam (full formulation, static correction) by term, counted from
-    runtime/compiled.py's loops: flops (a multiply-add is 2) and the bytes moved over the (N, W) arrays of the
+    runtime/compiled.py's loops: flops (a multiply-add is 2) and the bytes moved over the (W, N) arrays of the
     shapes (each pass reads or writes N W doubles); the vehicle terms by its blocks (car k: n_k DOFs, w_k wheels)."""
     N, W = coupling.N, coupling.W
     dofs, wheels = np.diff(compiled_offsets(coupling.train.dofs)), np.diff(compiled_offsets(coupling.train.wheels))
     pairs = W * (W + 1) // 2
     n2, nw, w2 = int((dofs**2).sum()), int((dofs * wheels).sum()), int((wheels**2).sum())
-    flops = {"shapes Phi, Phi', Phi'' (sine recurrence)": 8 * N * W, "Lambda^-1 Phi": N * W,
+    flops = {"shapes Phi, Phi', Phi'' (angle sums)": 12 * N * W + 6 * N,
              "residual R (table, W(W+1)/2 pairs)": 25 * pairs, "Gram matrices G0, G1, G2 (table)": 56 * pairs,
-             "W x W system (X G0, X2 G1, Xd R by blocks)": 2 * 3 * w2 * W + 2 * W * W,
-             "LU of the W x W system": 2 * W**3 // 3, "products with the shapes (7 of N W)": 7 * 2 * N * W,
+             "W x W system (X G0, X2 G1, Xd R by blocks, one pass)": 2 * 3 * w2 * W + 2 * W * W,
+             "LU of the W x W system (whole rows)": W * W * (W - 1),
+             "products with the shapes (7 of N W), Lambda^-1 Phi P": 7 * 2 * N * W + 2 * N,
              "LU solve, G0^T P, G1^T P": 6 * W * W,
              "vehicle blocks (M, C, S^-1; Cc, Gq, Z..; X..), Newmark": 2 * (3 * n2 + 6 * nw + 3 * w2) + 10 * (coupling.nq + N)}
-    passes = {"shapes written": 3, "Lambda^-1 Phi read, written": 2, "products read": 7}
+    passes = {"sines and cosines of the wheels read": 2, "shapes written": 3, "products read": 7}
     return {"flops": flops, "bytes": 8 * N * W * sum(passes.values()), "passes": passes}
 
 
@@ -259,7 +260,7 @@ def main():
     count = r["count"]
     total = sum(count["flops"].values())
     print(f"work of the default step ({args.track} counted as the beam's): {total / 1e3:.0f} kflop, "
-          f"{count['bytes'] / 2**10:.0f} KiB over the (N, W) arrays; achieved {total / methods['compiled'] / 1e9:.1f} GFlop/s")
+          f"{count['bytes'] / 2**10:.0f} KiB over the (W, N) arrays; achieved {total / methods['compiled'] / 1e9:.1f} GFlop/s")
     for term, flops in count["flops"].items():
         print(f"  {term:45s} {flops / 1e3:6.1f} kflop")
     base = compiled[("paper", False)]
