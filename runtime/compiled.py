@@ -14,17 +14,19 @@ rows f_q, a wheel-force vector w that loads the modes by Phi w and the residual 
 loads b_A and b_d of the modal and residual rows themselves, i.e. the vector
 [f_q; b_A + Phi w; b_d + R w] of runtime.coupling.Coupling.dense.
 
-Mode shapes and the residual flexibility are evaluated at the wheels only, inside the kernel:
+Mode shapes and the residual flexibility are evaluated at the wheels only, inside the kernel, wheel-major
+(Phi[w, n], each wheel's row a contiguous, vectorised loop over the modes):
 
-- beam track: Phi_n(x) = c sin(n theta), theta = pi x / L, by the Chebyshev recurrence
-  sin((n+1) theta) = 2 cos(theta) sin(n theta) - sin((n-1) theta) (and likewise cos); the residual
+- beam track: Phi_n(x0 + shift) = c (sin(k_n x0) cos(k_n shift) + cos(k_n x0) sin(k_n shift)), the wheels'
+  sines and cosines of a run and a step's row of cos(k_n shift), sin(k_n shift); the residual
   R(x, xi) = T(x - xi) - T(x + xi) from the beam's table of T (runtime/tracks/beam.py);
 - any track that gives its rail shapes as cubic Hermite interpolation between rail nodes
   (``rail_nodes``, ``rail_values``, ``rail_slopes``; the FE track), exactly as it interpolates them,
-  and its residual as the Hermite form of ``rail_residual`` on the rail DOFs (w, theta per node).
+  and its residual as the Hermite form of ``rail_residual`` on the rail DOFs (w, theta per node), from the
+  blocks between the wheels' elements held in the Work (_hold).
 
-The Gram matrices G1, G2 and products of four or more rows go to BLAS through ``np.dot``; keep BLAS
-single-threaded around a run (threadpoolctl), which is faster at these sizes on this kind of machine.
+Products of four or more rows go to BLAS through ``np.dot``; keep BLAS single-threaded around a run
+(threadpoolctl), which is faster at these sizes on this kind of machine.
 
 Numba compiles all this on the first run of an install (then caches it on disk), and its cost grows with
 the code that each compiled function links in, which LLVM optimises once more for every caller: so the
