@@ -63,7 +63,7 @@ class _FieldsType(types.StructRef):
 
 # the Numba types of the fields: C-contiguous float64 arrays of 1, 2, 3 dimensions, int64 and boolean ones
 F1, F2, F3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
-I1, B1, B2 = types.int64[::1], types.boolean[::1], types.boolean[:, ::1]
+I1, I2, B1, B2 = types.int64[::1], types.int64[:, ::1], types.boolean[::1], types.boolean[:, ::1]
 
 
 class _Fields(structref.StructRefProxy):
@@ -145,11 +145,13 @@ class Work(_Fields):
     sin(k_n shift) of a step, R, the W x W system (factors in place, or T with Hertz contact) and its pivots, each
     point's element and Hermite basis (values, first and second x-derivatives), the Gram matrices G_k =
     (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2), and on a Hermite track the blocks of the rail's flexibility and
-    residual flexibility between the wheels' elements and the elements they are of (``near``, ``held``: _hold)."""
+    residual flexibility between the wheels' elements and the elements they are of (``near``, ``held``: _hold); on
+    the beam the index of each wheel pair's sum x0_i + x0_j among the distinct ones (``pair_sum``), a pair of each
+    (``sum_pairs``) and the table's terms at those sums (``sum_terms``: T_G, T_G', T_G'', T of the residual)."""
 
     fields = {"x0": F1, "x": F1, **dict.fromkeys(("Phi", "dPhi", "ddPhi", "d3Phi", "sines", "cosines", "turns"), F2),
-              "R": F2, "system": F2, "pivots": I1, "element": I1, "basis": F2, "gram": F3, "near": types.float64[:, :, :, ::1],
-              "held": I1}
+              "R": F2, "system": F2, "pivots": I1, "element": I1, "basis": F2, "gram": F3,
+              "near": types.float64[:, :, :, ::1], "held": I1, "pair_sum": I2, "sum_pairs": I2, "sum_terms": F2}
 
 
 def _define_proxy(proxy, type_class) -> None:
@@ -269,14 +271,21 @@ def work(track: Track, x0) -> Work:
     N, W = track.Lam.size, x0.size
     sines = cosines = np.zeros((0, 0))
     near = np.zeros((2, 4 * W, 4, W) if track.kind == HERMITE else (2, 0, 4, 0))
+    pair_sum, sum_pairs = np.zeros((0, 0), dtype=np.int64), np.zeros((0, 2), dtype=np.int64)
     if track.kind == SINE:  # k_n = n pi / L
         phase = x0[:, None] * (np.arange(1, N + 1) * np.pi / track.params[1])
         sines, cosines = np.sin(phase), np.cos(phase)
+        i, j = np.triu_indices(W)  # the distinct sums x0_i + x0_j, a pair of wheels for each
+        sums, first, index = np.unique(x0[i] + x0[j], return_index=True, return_inverse=True)
+        pair_sum = np.zeros((W, W), dtype=np.int64)
+        pair_sum[i, j] = pair_sum[j, i] = index
+        sum_pairs = np.stack([i[first], j[first]], axis=1)
     arrays = {name: np.zeros((W, N)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi")}
     return Work(x0=x0, x=x0.copy(), **arrays, sines=sines, cosines=cosines, turns=np.zeros((2, N)),
                 R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
                 element=np.full(W, -1), basis=np.zeros((W, 12)), gram=np.zeros((3, W, W)), near=near,
-                held=np.full(W, -2))
+                held=np.full(W, -2), pair_sum=pair_sum, sum_pairs=sum_pairs,
+                sum_terms=np.zeros((4, len(sum_pairs))))
 
 
 class CompiledStepper(StructuredStepper):
@@ -762,40 +771,41 @@ def _near_forms(near, basis, out, rows):
 def _residual(x, trk, wk):
     """wk.R[i, j] = R(x_i, x_j), zero for a wheel off the section. Beam: T(x_i - x_j) - T(x_i + x_j), the
     first term ``trk.difference`` (constant while the wheels move together), the second from the table of T
-    (hermite_table, inlined); Hermite track: h_i^T G h_j, G the rail DOFs' residual flexibility and h_w the
-    basis of wheel w (_near_forms)."""
-    R, basis, difference, residual = wk.R, wk.basis, trk.difference, trk.residual
-    W = x.size
+    (hermite_table, inlined) once for each distinct x0_i + x0_j (_sum_terms); Hermite track: h_i^T G h_j, G the
+    rail DOFs' residual flexibility and h_w the basis of wheel w (_near_forms)."""
+    R, W = wk.R, x.size
     if trk.kind == SINE:
         length, h = trk.params[1], trk.params[2]
-        values, slopes = residual[0], residual[1]
-        inv_h, top = 1.0 / h, values.size - 2
+        values, slopes = trk.residual[0], trk.residual[1]
+        inv_h, top, pairs, terms = 1.0 / h, values.size - 2, wk.sum_pairs, wk.sum_terms[3]
+        for p in range(pairs.shape[0]):
+            u = (x[pairs[p, 0]] + x[pairs[p, 1]]) * inv_h
+            k = max(0, min(int(u), top))
+            t = u - k
+            t2 = t * t
+            t3 = t2 * t
+            terms[p] = ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
+                        + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
+        D, pair_sum = trk.difference[0], wk.pair_sum
         for i in range(W):
             for j in range(i, W):
-                value = 0.0
-                if 0.0 <= x[i] <= length and 0.0 <= x[j] <= length:
-                    u = (x[i] + x[j]) * inv_h
-                    k = min(int(u), top)
-                    t = u - k
-                    t2 = t * t
-                    t3 = t2 * t
-                    value = difference[0, i, j] - ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
-                                                    + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
+                on = 0.0 <= x[i] <= length and 0.0 <= x[j] <= length
+                value = D[i, j] - terms[pair_sum[i, j]] if on else 0.0
                 R[i, j] = value
                 R[j, i] = value
         return
-    _near_forms(wk.near[1], basis, R.reshape((1, W, W)), 1)
-
+    _near_forms(wk.near[1], wk.basis, R.reshape((1, W, W)), 1)
 
 # --- the compatibility step ----------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _quintic(table, u, h, top):
-    """The node k of the table at u >= 0 (the last interval closed) and the weights of its quintic Hermite
-    interpolant there: T^(d)(u) = w0 T^(d)_k + w1 T^(d+1)_k + w2 T^(d+2)_k + w3 T^(d)_k+1 + w4 T^(d+1)_k+1
-    + w5 T^(d+2)_k+1 (the h-powers of the slopes and curvatures in the weights)."""
+    """The node k of the table at u >= 0 (the last interval closed; k = 0 below, for sums of wheels off the section,
+    which are not used) and the weights of its quintic Hermite interpolant there: T^(d)(u) = w0 T^(d)_k
+    + w1 T^(d+1)_k + w2 T^(d+2)_k + w3 T^(d)_k+1 + w4 T^(d+1)_k+1 + w5 T^(d+2)_k+1 (the h-powers of the slopes
+    and curvatures in the weights)."""
     v = u / h
-    k = min(int(v), top)
+    k = max(0, min(int(v), top))
     t = v - k
     t2 = t * t
     t3 = t2 * t
@@ -818,25 +828,33 @@ def _grams(x, trk, wk, derivatives):
     """The Gram matrices G_k[i, j] = sum_n Phi_n^(k)(x_i) Phi_n(x_j) / Lambda_n at the wheels x, k = 0 (and 1, 2
     with ``derivatives``), in O(W^2), not the O(W^2 N) of the sums; zero for a wheel off the section. Beam:
     with T_G the even table of trk.flexibility (runtime.tracks.beam.gram_table), G_k = T_G^(k)(x_i - x_j) -
-    T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read from the table. Hermite track: G_k = h_i^(k)T F h_j,
-    F the rail DOFs' flexibility and h_w^(k) the k-th x-derivative of wheel w's Hermite basis."""
+    T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read from the table once for
+    each distinct x0_i + x0_j (wk.sum_pairs: the wheels move together). Hermite track: G_k = h_i^(k)T F h_j, F
+    the rail DOFs' flexibility and h_w^(k) the k-th x-derivative of wheel w's Hermite basis (_near_forms)."""
     G0, G1, G2 = wk.gram[0], wk.gram[1], wk.gram[2]
     W, table = x.size, trk.flexibility
     if trk.kind == SINE:
         length, h, top, difference = trk.params[1], trk.params[4], table.shape[0] - 2, trk.difference
+        pairs, terms, pair_sum = wk.sum_pairs, wk.sum_terms, wk.pair_sum
+        for p in range(pairs.shape[0]):
+            k, w0, w1, w2, w3, w4, w5 = _quintic(table, x[pairs[p, 0]] + x[pairs[p, 1]], h, top)
+            terms[0, p] = _blend(table, k, 0, w0, w1, w2, w3, w4, w5)
+            if derivatives:
+                terms[1, p] = _blend(table, k, 1, w0, w1, w2, w3, w4, w5)
+                terms[2, p] = _blend(table, k, 2, w0, w1, w2, w3, w4, w5)
         D0, D1, D2 = difference[1], difference[2], difference[3]
         for i in range(W):
             for j in range(i, W):
                 if not (0.0 <= x[i] <= length and 0.0 <= x[j] <= length):
                     G0[i, j], G0[j, i], G1[i, j], G1[j, i], G2[i, j], G2[j, i] = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
                     continue
-                k, w0, w1, w2, w3, w4, w5 = _quintic(table, x[i] + x[j], h, top)
-                g = D0[i, j] - _blend(table, k, 0, w0, w1, w2, w3, w4, w5)
+                p = pair_sum[i, j]
+                g = D0[i, j] - terms[0, p]
                 G0[i, j], G0[j, i] = g, g
                 if derivatives:
-                    plus = _blend(table, k, 1, w0, w1, w2, w3, w4, w5)
+                    plus = terms[1, p]
                     G1[i, j], G1[j, i] = D1[i, j] - plus, D1[j, i] - plus
-                    g = D2[i, j] - _blend(table, k, 2, w0, w1, w2, w3, w4, w5)
+                    g = D2[i, j] - terms[2, p]
                     G2[i, j], G2[j, i] = g, g
         return
     _near_forms(wk.near[0], wk.basis, wk.gram, 3 if derivatives else 1)
