@@ -505,3 +505,28 @@ def test_gram_matrices_from_the_rail_flexibility_equal_the_modal_sums(tmp_path, 
     for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
         exact = shapes @ (wk.Phi * stepper.track.inv_lam).T
         assert np.abs(wk.gram[k] - exact).max() < 1e-12 * np.abs(exact).max(), k
+
+
+def test_the_held_blocks_follow_the_wheels_into_new_elements(tmp_path, monkeypatch):
+    """The Work holds the blocks of the rail's flexibility and residual flexibility between the wheels' elements
+    (compiled._hold) and renews a wheel's when it enters another element: the Gram matrices and R of a Work carried
+    along as the wheels move across elements, onto the section and off it, equal those of a fresh Work there."""
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    from runtime import compiled, scenario
+    from runtime.simulation import build
+
+    sc = scenario.load({"train": {"vehicles": ["double_deck_coach"], "speed_kmh": 200.0, "start": 3.0},
+                        "track": SMALL_FE, "solver": {"dt": 5e-4, "duration": 0.15}})
+    coupling, newmark = build(sc)
+    stepper = compiled.CompiledStepper(coupling, newmark)
+    trk, s, x0 = stepper.track, stepper.step_constants, stepper.vehicle.x0
+    carried = compiled.work(trk, x0)
+    changed = 0
+    for shift in np.linspace(-x0.max() - 1.0, 31.0 - x0.min(), 40):
+        before = carried.element.copy()
+        compiled._at_positions(shift, trk, s, carried, True, False)
+        changed += np.count_nonzero(carried.element != before)
+        fresh = compiled.work(trk, x0)
+        compiled._at_positions(shift, trk, s, fresh, True, False)
+        assert np.array_equal(carried.gram, fresh.gram) and np.array_equal(carried.R, fresh.R), shift
+    assert changed > 3 * x0.size  # the wheels did change elements, entering and leaving the section
