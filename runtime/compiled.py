@@ -352,7 +352,7 @@ def stepper_kernels(hertz: bool) -> tuple[tuple, str]:
     return ((_advance_hertz,), "the stepper with Hertz contact") if hertz else ((_advance,), "the stepper")
 
 
-def compile_stepper(hertz: bool, ready=lambda: None) -> None:
+def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
     """Compiles and caches the stepper that CompiledStepper.advance calls, for the signature it calls it with:
     its rows and slots C-contiguous float64 arrays, its counts int64, the types that _Fields declares. Without
     Hertz contact, on two cores: a second process compiles _operator (``third`` the literal False, as _step
@@ -360,20 +360,22 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> None:
     _advance itself, with _operator loaded from the cache once that process has ended
     (runtime.compiling.alongside). The halves take about as long; _advance's own compilation, last, stays
     serial: LLVM optimises and emits its whole call tree once more. ``ready()`` is called when what is left
-    runs on one core (runtime.compiling.ahead)."""
+    runs on one core (runtime.compiling.ahead). Returns whether the other process compiled _operator (None with
+    Hertz contact or where it could not fork); where it did not, _advance compiled it here, on one core."""
     count, structs = types.int64, (Vehicle.numba_type(), Track.numba_type(), STEP, Work.numba_type())
     if hertz:
         ready()
         _advance_hertz.compile((F1, F2, F1, F1, F1, count) + structs + (F1, F1, I1) + (F2,) * 6 + (I1,))
-        return
-    with alongside(lambda: _operator.compile((F1,) + structs + (types.literal(False),))) as wait:
+        return None
+    with alongside(lambda: _operator.compile((types.float64,) + structs + (types.literal(False),))) as wait:
         _rhs.compile(structs + (F2,) * 3 + (count,) + (F2,) * 3)
         _solve.compile(structs + (F2,) * 8)
         _newmark_update.compile((F1,) * 4 + (count, STEP))
         _mode_sum.compile((F2, F1, count, F1))
-        wait()
+        operator = wait()
     ready()
     _advance.compile((F1, F2, F2, F2, F1, F1, F1, count) + structs + (I1,) + (F2,) * 5)
+    return operator
 
 
 def compile_ahead(sc):

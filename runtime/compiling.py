@@ -80,8 +80,8 @@ def alongside(compile_part):
     """``compile_part()`` in a forked process while the body runs here: Numba compiles part of a call tree
     there and caches it on disk, where this process's compilation of the rest of the tree finds it, so that a
     first run compiles on two cores. Yields ``wait(timeout)``, which waits for the other process to end, at
-    most ``timeout`` seconds (then it is killed): call it where the body needs that part, rather than compile
-    the same code twice. Nothing depends on the other process: a function it has not cached is compiled here
+    most ``timeout`` seconds (then it is killed), and returns whether it compiled its part (None where none
+    was forked): call it where the body needs that part, rather than compile the same code twice. Nothing depends on the other process: a function it has not cached is compiled here
     too (the same code, the same cache entry; Numba writes its cache files whole, by renaming), and it is
     killed when the body ends, whatever it is doing then. Where it cannot fork (_can_fork), the body runs
     alone."""
@@ -100,18 +100,23 @@ def alongside(compile_part):
             code = 0
         finally:
             os._exit(code)
-    running = True
+    running, compiled = True, False
 
-    def wait(timeout: float = 300.0) -> None:
-        nonlocal running
+    def wait(timeout: float = 300.0) -> bool:
+        nonlocal running, compiled
         end = time.monotonic() + timeout
-        while running and not os.waitpid(pid, os.WNOHANG)[0]:
+        while running:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                compiled = os.waitstatus_to_exitcode(status) == 0
+                break
             if time.monotonic() > end:
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
                 break
             time.sleep(0.02)
         running = False
+        return compiled
 
     try:
         yield wait

@@ -83,6 +83,18 @@ def test_the_first_run_compiles_ahead_on_two_cores_what_the_stepper_then_loads(t
     assert first == again
 
 
+def test_the_part_compiled_alongside_has_the_signature_the_stepper_calls(tmp_path):
+    """compile_stepper declares the signatures it compiles: the process alongside compiles _operator for the one
+    _step calls it with, and says so. A declaration that does not fit fails there silently, and _advance then
+    compiles _operator itself, on one core: a first run seconds longer, with the same results."""
+    root = Path(__file__).resolve().parent.parent
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
+    script = "from runtime import compiled; print(compiled.compile_stepper(False))"
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=root)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True"]
+
+
 def test_builds_of_other_sources_are_dropped(tmp_path):
     """Numba keys a cached build by its own file only; tangent.py's builds hold compiled.py's functions. The cache
     keeps the SHA-256 of the kernel sources (runtime.compiling.drop_stale_builds): where it differs, the kernel
