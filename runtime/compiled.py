@@ -507,7 +507,7 @@ def _lu_factor(A, pivots):
     """A = P^T L U in place (partial pivoting, rows swapped whole; L unit lower below the diagonal). Each
     elimination updates whole rows, those entries left of the diagonal too (what they hold then is rounding
     residue): a loop of fixed length W vectorises without remainders, where the trailing rows' shrinking lengths
-    left most of the work to scalar remainder loops (about ten times as long at W = 32). The multipliers are
+    left most of the work to scalar remainder loops (twice the time at W = 32). The multipliers are
     kept aside meanwhile and written below the diagonal at the end; the entries of U are computed as before."""
     n = A.shape[0]
     L = np.zeros((n, n))
