@@ -81,9 +81,10 @@ def alongside(compile_part):
     there and caches it on disk, where this process's compilation of the rest of the tree finds it, so that a
     first run compiles on two cores. Yields ``wait(timeout)``, which waits for the other process to end, at
     most ``timeout`` seconds (then it is killed), and returns whether it compiled its part (None where none
-    was forked): call it where the body needs that part, rather than compile the same code twice. Nothing depends on the other process: a function it has not cached is compiled here
-    too (the same code, the same cache entry; Numba writes its cache files whole, by renaming), and it is
-    killed when the body ends, whatever it is doing then. Where it cannot fork (_can_fork), the body runs
+    was forked): call it where the body needs that part, rather than compile the same code twice. Nothing
+    depends on the other process: a function it has not cached is compiled here too (the same code, the same
+    cache entry; Numba writes its cache files whole, by renaming), and it is killed when the body ends,
+    whatever it is doing then. Where it cannot fork (_can_fork), the body runs
     alone."""
     if not _can_fork():
         yield lambda timeout=None: None

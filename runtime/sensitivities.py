@@ -214,7 +214,8 @@ class Sweeps:
 
     def _use(self, segment):
         """Make ``segment`` (runtime/tracks/following.py; the section is one) the current one: the run constants
-        of its track model (made once a model), its vehicle constants and probes at its origin."""
+        of its track model (made once a model), its vehicle constants, probes and the kernel's per-step arrays
+        (``work``: the wheels' positions are the Work's) at its origin."""
         from runtime import compiled
         from runtime.coupling import StructuredStepper
         from runtime.simulation import build
@@ -229,17 +230,12 @@ class Sweeps:
         self.coupling = coupling.at(segment.origin)
         self.vehicle = compiled.Vehicle(**{**vehicle._values, "x0": coupling.train.x0 - segment.origin})
         self.probes = _probes(self.sc, self.coupling, self.directions, self.track)
+        self.work = compiled.work(self.track, self.vehicle.x0)
         self.segment = segment
 
     def _crossing(self, old, new) -> np.ndarray:
         """T of the crossing from segment ``old`` to ``new`` (a following track's)."""
         return self.sc.following.crossing(old, new)
-
-    def _work(self):
-        """The kernel's per-step arrays for the wheels of the current segment (their positions are the Work's)."""
-        from runtime.compiled import work
-
-        return work(self.track, self.vehicle.x0)
 
     def _inputs(self, steps: np.ndarray):
         """The irregularity at the wheels (r, r', r'', r''') and the state-free loads of the steps ``steps``."""
@@ -264,11 +260,11 @@ class Sweeps:
         if self.hertz:
             loads, D = np.zeros((P, c.nq + c.N + 3 * c.W)), np.zeros(c.W)
             tangent.at_time_hertz(0.0, dr[0], u, v, a, du, dv, da, c.nq, self.vehicle, self.track, self.step,
-                                  self._work(), self.directions, self.probes, self.carbody, *self.contact, loads, D, y, dY)
+                                  self.work, self.directions, self.probes, self.carbody, *self.contact, loads, D, y, dY)
             return loads, y, dY, D
         loads = np.zeros((P, c.nq + 2 * c.W + c.N))
         tangent.at_time(0.0, r[0], dr[0], ddr[0], r3[0], u, v, a, du, dv, da, c.nq, self.vehicle, self.track, self.step,
-                        self._work(), self.directions, self.probes, self.carbody, loads, y, dY)
+                        self.work, self.directions, self.probes, self.carbody, loads, y, dY)
         return loads, y, dY, None
 
     def initial(self):
@@ -341,8 +337,8 @@ class Sweeps:
             return (u, v, a), (du, dv, da)
         V, dV = c.train.speed, self.directions.dV
         x = c.train.x0 - c.origin
-        wk = self._work()
-        compiled._shapes(0.0, self.track, True, True, wk)
+        wk = self.work
+        compiled._shapes(0.0, self.track, True, True, wk)  # at the start: the wheels at their reference positions
         A = u[nq:nq + N]
         d1, d2, d3 = wk.dPhi @ A, wk.ddPhi @ A, wk.d3Phi @ A
         r, r1, r2, r3, _, _ = self._inputs(np.zeros(1))
@@ -378,7 +374,7 @@ class Sweeps:
     def _primal(self, steps, state, rows, signals, states):
         """The primal steps ``steps`` on state (3, size) in place (runtime.tangent.primal): (failed, status)."""
 
-        c, sc, wk = self.coupling, self.sc, self._work()
+        c, sc, wk = self.coupling, self.sc, self.work
         if self.hertz:
             status = np.zeros(2, dtype=np.int64)
             r = self._inputs(steps)[0]
@@ -423,7 +419,6 @@ class Sweeps:
             for crossing, i0, n in self._chunks("tangent"):
                 if crossing is not None:  # into the next segment of a following track: the state and its tangents
                     u, v, a, du, dv, da = (np.ascontiguousarray(x) for x in carry(crossing, c.nq, u, v, a, du, dv, da))
-                wk = self._work()  # of the chunk's segment
                 steps = i0 + 1 + np.arange(n)
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 window = np.ascontiguousarray(self.window[steps[rows] // sc.every])
@@ -431,13 +426,13 @@ class Sweeps:
                     r, dr, *_ = self._inputs(steps)
                     status = np.zeros(2, dtype=np.int64)
                     failed = tangent.forward_hertz(steps * sc.dt, r, dr, u, v, a, du, dv, da, c.nq, self.vehicle,
-                                                   self.track, self.step, wk, self.directions, self.probes, self.carbody,
-                                                   *self.contact, rows, window, square, cross, status)
+                                                   self.track, self.step, self.work, self.directions, self.probes,
+                                                   self.carbody, *self.contact, rows, window, square, cross, status)
                     self._check(failed, i0, status)
                 else:
                     failed = tangent.forward(steps * sc.dt, *self._inputs(steps), u, v, a, du, dv, da, c.nq,
-                                             self.vehicle, self.track, self.step, wk, self.directions, self.probes,
-                                             self.carbody, rows, window, square, cross)
+                                             self.vehicle, self.track, self.step, self.work, self.directions,
+                                             self.probes, self.carbody, rows, window, square, cross)
                     self._check(failed, i0)
         self._warn_opened()
         R = self.window.sum(axis=0)[self.entries]
@@ -481,15 +476,14 @@ class Sweeps:
                 self._primal(steps[1:], state, np.zeros(0, dtype=np.int64), np.zeros((0, len(y0))), states[1:])
                 recorded = np.where(steps % sc.every == 0, steps // sc.every, -1).astype(np.int64)
                 r, dr, ddr, r3, _, _ = self._inputs(steps)
-                wk = self._work()  # of the chunk's segment
                 if self.hertz:
-                    tangent.adjoint_hertz(steps * sc.dt, dr, states, c.nq, self.vehicle, self.track, self.step, wk,
-                                          self.directions, self.probes, self.carbody, *self.contact, recorded,
-                                          self.entries, seeds, lam, grad)
+                    tangent.adjoint_hertz(steps * sc.dt, dr, states, c.nq, self.vehicle, self.track, self.step,
+                                          self.work, self.directions, self.probes, self.carbody, *self.contact,
+                                          recorded, self.entries, seeds, lam, grad)
                 else:
                     tangent.adjoint(steps * sc.dt, r, dr, ddr, r3, states, c.nq, self.vehicle, self.track, self.step,
-                                    wk, self.directions, self.probes, self.carbody, recorded, self.entries, seeds, lam,
-                                    grad)
+                                    self.work, self.directions, self.probes, self.carbody, recorded, self.entries,
+                                    seeds, lam, grad)
                 if crossing is not None:  # back across the crossing: the adjoint of A_new = T A_old is T^T
                     lam = np.ascontiguousarray(carry(crossing.T, c.nq, lam)[0])
         self._warn_opened()

@@ -10,6 +10,16 @@ import textwrap
 
 from modelgen import progress
 
+ROOT = Path(__file__).resolve().parent.parent
+TINY = "import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n"
+
+
+def fresh(tmp_path, numba_cache: str = "numba") -> dict:
+    """The environment of a fresh install: its own Numba cache and vtsgen cache under tmp_path."""
+    return {"NUMBA_CACHE_DIR": str(tmp_path / numba_cache), "VTSGEN_CACHE": str(tmp_path / "vtsgen"),
+            "PATH": "/usr/bin:/bin"}
+
+
 SCRIPT = textwrap.dedent("""
     import sys
     sys.path.insert(0, {folder!r})
@@ -23,11 +33,9 @@ SCRIPT = textwrap.dedent("""
 
 
 def run(tmp_path, numba_cache):
-    (tmp_path / "tiny.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / numba_cache), "VTSGEN_CACHE": str(tmp_path / "vtsgen"),
-           "PATH": "/usr/bin:/bin"}
+    (tmp_path / "tiny.py").write_text(TINY)
     done = subprocess.run([sys.executable, "-c", SCRIPT.format(folder=str(tmp_path))], capture_output=True,
-                          text=True, env=env)
+                          text=True, env=fresh(tmp_path, numba_cache))
     assert done.returncode == 0, done.stderr
     return done.stderr.splitlines()
 
@@ -71,10 +79,9 @@ def test_the_first_run_compiles_ahead_on_two_cores_what_the_stepper_then_loads(t
     not fit, and the run loads _advance from there rather than compiling it. The results equal a run with
     everything cached, to the bit."""
 
-    root = Path(__file__).resolve().parent.parent
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
-    script = STEPPER.format(scenario=str(root / "examples" / "harmonic_beam.toml"))
-    runs = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=root)
+    env = fresh(tmp_path)
+    script = STEPPER.format(scenario=str(ROOT / "examples" / "harmonic_beam.toml"))
+    runs = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=ROOT)
             for _ in range(2)]  # the first compiles, the second loads
     for done in runs:
         assert done.returncode == 0, done.stderr
@@ -87,10 +94,9 @@ def test_the_part_compiled_alongside_has_the_signature_the_stepper_calls(tmp_pat
     """compile_stepper declares the signatures it compiles: the process alongside compiles _operator for the one
     _step calls it with, and says so. A declaration that does not fit fails there silently, and _advance then
     compiles _operator itself, on one core: a first run seconds longer, with the same results."""
-    root = Path(__file__).resolve().parent.parent
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
+    env = fresh(tmp_path)
     script = "from runtime import compiled; print(compiled.compile_stepper(False))"
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=root)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["True"]
 
@@ -99,7 +105,7 @@ def test_builds_of_other_sources_are_dropped(tmp_path):
     """Numba keys a cached build by its own file only; tangent.py's builds hold compiled.py's functions. The cache
     keeps the SHA-256 of the kernel sources (runtime.compiling.drop_stale_builds): where it differs, the kernel
     modules' builds go (a build of tangent.py after a change of compiled.py alone); where it matches, they stay."""
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
+    env = fresh(tmp_path)
     script = "import runtime.compiled as c; print(c._advance._cache._cache_path)"
 
     def imported() -> Path:
@@ -137,8 +143,7 @@ def test_a_second_process_that_does_not_end_is_killed_at_the_wait():
             except ChildProcessError:
                 print("none left", waited)
     """)
-    root = Path(__file__).resolve().parent.parent
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=root, timeout=60)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 0, done.stderr
     left, waited = done.stdout.rsplit(" ", 1)
     assert left == "none left" and 0.5 <= float(waited) < 10
@@ -170,11 +175,9 @@ def test_a_compilation_ahead_lets_the_body_go_on_at_its_word_and_its_first_call_
     """runtime.compiling.ahead: the body (a run's set-up) waits until the other process says that what is left of
     its compilation runs on one core, then goes on beside it; the first call waits for that process to end, and
     loads what it compiled from the cache, compiling nothing itself."""
-    (tmp_path / "tiny.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VTSGEN_CACHE": str(tmp_path / "vtsgen"), "PATH": "/usr/bin:/bin"}
-    root = Path(__file__).resolve().parent.parent
+    (tmp_path / "tiny.py").write_text(TINY)
     done = subprocess.run([sys.executable, "-c", AHEAD.format(folder=str(tmp_path))], capture_output=True, text=True,
-                          env=env, cwd=root, timeout=120)
+                          env=fresh(tmp_path), cwd=ROOT, timeout=120)
     assert done.returncode == 0, done.stderr
     began, called, compiles, value, hits = done.stdout.split()
     assert 1.0 <= float(began) < 2.5 and float(called) >= 3.0  # went on at the word; the call waited for the end

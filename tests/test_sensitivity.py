@@ -223,7 +223,7 @@ def test_the_pseudo_loads_are_the_derivative_of_the_coupled_equations(formulatio
     ny = len(sweeps.window[0])
     zero = np.zeros((len(params), c.size))
     tangent.at_time(t, r[0], dr[0], ddr[0], r3[0], u, v, a, zero, zero, zero, c.nq, sweeps.vehicle, sweeps.track,
-                    sweeps.step, sweeps._work(), sweeps.directions, sweeps.probes, sweeps.carbody, loads,
+                    sweeps.step, sweeps.work, sweeps.directions, sweeps.probes, sweeps.carbody, loads,
                     np.zeros(ny), np.zeros((len(params), ny)))
     k = c.kinematics(t)
     L_q, L_w, L_A, L_d = np.split(loads, [c.nq, c.nq + c.W, c.nq + c.W + c.N], axis=1)
