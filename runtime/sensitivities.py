@@ -78,6 +78,7 @@ FE_FINITE_DIFFERENCE = {"": ("width",), "rail": ("bending_stiffness", "mass_per_
                         "zones[i]": ("youngs_modulus", "poisson_ratio", "density")}  # FE keys by finite differences
 FD_STEP = 1e-4  # relative step of the central finite differences
 CHUNK = 2000  # steps per call of a sweep kernel, and between the checkpoints of the reverse sweep
+KEPT_BYTES = 256 * 2**20  # the solved unknowns the reverse sweep keeps from its primal pass (not recomputed)
 STEP = 1e-30  # relative complex step (exact to rounding for analytic functions)
 EXTRA_PRIMAL = 2  # the reverse sweep's two primal passes, in directions: reverse when it has fewer directions
 
@@ -371,19 +372,20 @@ class Sweeps:
                 yield (self._crossing(previous, segment) if first else None), i0, n
                 bar.update(n)
 
-    def _primal(self, steps, state, rows, signals, states):
-        """The primal steps ``steps`` on state (3, size) in place (runtime.tangent.primal): (failed, status)."""
+    def _primal(self, steps, state, rows, signals, solved):
+        """The primal steps ``steps`` on state (3, size) in place (runtime.tangent.primal; their solved unknowns
+        into ``solved`` when it has a row per step): (failed, status)."""
 
         c, sc, wk = self.coupling, self.sc, self.work
         if self.hertz:
             status = np.zeros(2, dtype=np.int64)
             r = self._inputs(steps)[0]
             failed = tangent.primal_hertz(steps * sc.dt, r, state, c.nq, self.vehicle, self.track, self.step, wk,
-                                          self.probes, self.carbody, *self.contact, rows, signals, states, status)
+                                          self.probes, self.carbody, *self.contact, rows, signals, solved, status)
             return failed, status
         load_q, load_w = self._inputs(steps)[4:]
         failed = tangent.primal(steps * sc.dt, load_q, load_w, state, c.nq, self.vehicle, self.track, self.step, wk,
-                                self.probes, self.carbody, rows, signals, states)
+                                self.probes, self.carbody, rows, signals, solved)
         return failed, None
 
     def _check(self, failed: int, i0: int, status=None):
@@ -439,16 +441,17 @@ class Sweeps:
         return _norm(square[self.norm, self.entries], cross[self.norm, self.entries], R, self.power)
 
     def reverse(self):
-        """(J, dJ/dp (entries, P)) by the adjoint sweep: a primal pass keeps a checkpoint every CHUNK steps
-        and the signals; then backward, each segment is recomputed from its checkpoint and the adjoint of
-        every output entry runs back through it."""
+        """(J, dJ/dp (entries, P)) by the adjoint sweep: a primal pass keeps a checkpoint every CHUNK steps,
+        the signals and, up to KEPT_BYTES, the chunks' solved unknowns; then backward, each chunk's states are
+        replayed from its checkpoint and solved unknowns (tangent.replay; those not kept recomputed first) and
+        the adjoint of every output entry runs back through them."""
 
         sc, c = self.sc, self.coupling
         (u, v, a), tangents, y0, dY0 = self.initial()
         records = sc.steps // sc.every + 1
         ys = np.zeros((records, len(y0)))
         ys[0] = y0
-        checkpoints = {0: np.stack([u, v, a])}
+        checkpoints, kept, room = {0: np.stack([u, v, a])}, {}, KEPT_BYTES
         with threadpool_limits(limits=1):
             state = checkpoints[0].copy()
             for crossing, i0, n in self._chunks("primal"):
@@ -458,8 +461,12 @@ class Sweeps:
                 steps = i0 + 1 + np.arange(n)
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 signals = np.zeros((rows.size, len(y0)))
-                failed, status = self._primal(steps, state, rows, signals, np.zeros((0, 3, c.size)))
+                solved = np.empty((n if n * c.size * 8 <= room else 0, c.size))
+                room -= solved.nbytes
+                failed, status = self._primal(steps, state, rows, signals, solved)
                 self._check(failed, i0, status)
+                if solved.size:
+                    kept[i0] = solved
                 ys[steps[rows] // sc.every] = signals
                 checkpoints[i0 + n] = state.copy()
             w, R = self.window[:, self.entries], self.window.sum(axis=0)[self.entries]
@@ -470,10 +477,14 @@ class Sweeps:
             lam, grad = np.zeros((K, 3, c.size)), np.zeros((K, len(self.params)))
             for crossing, i0, n in self._chunks("adjoint", reverse=True):
                 steps = i0 + np.arange(n + 1)  # states i0 .. i0 + n
-                states = np.zeros((n + 1, 3, c.size))
+                solved = kept.pop(i0, None)
+                if solved is None:
+                    solved = np.empty((n, c.size))
+                    self._primal(steps[1:], checkpoints[i0].copy(), np.zeros(0, dtype=np.int64),
+                                 np.zeros((0, len(y0))), solved)
+                states = np.empty((n + 1, 3, c.size))
                 states[0] = checkpoints[i0]
-                state = states[0].copy()
-                self._primal(steps[1:], state, np.zeros(0, dtype=np.int64), np.zeros((0, len(y0))), states[1:])
+                tangent.replay(solved, c.nq + c.N + (c.W if self.hertz else 0), self.step, states)
                 recorded = np.where(steps % sc.every == 0, steps // sc.every, -1).astype(np.int64)
                 r, dr, ddr, r3, _, _ = self._inputs(steps)
                 if self.hertz:

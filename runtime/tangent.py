@@ -45,7 +45,8 @@ from numba.experimental import structref
 from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
                               _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
                               _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _operator,
-                              _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_times, _solve, _solve_T, _step,
+                              _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_dot, _rows_times, _solve, _solve_T, _step,
+                              _times, _times_T,
                               _step_hertz, _wheels, hermite_table)
 
 @structref.register
@@ -346,29 +347,42 @@ def _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _wheels_T(veh, s, wk, nq, P_bar, u_bar, v_bar, a_bar):
-    """The transpose of the state-linear part of compiled._wheels' P: adds P_bar's adjoint to the state's."""
-    W, N = wk.Phi.shape
-    t_q, t_u = np.empty(nq), np.empty(nq)
-    _block_dot(veh.Kc, P_bar, t_q, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-    _block_dot(veh.Cc, P_bar, t_u, veh.dofs, veh.wheels, AS_IS, 1.0, 0.0)
-    for k in range(nq):  # loops, not assignments of arrays to slices (compiled.py's note)
-        u_bar[k] += t_q[k]
-        v_bar[k] += t_u[k]
-    z_bar, zd_bar, zdd_bar = -veh.k1 * P_bar, -veh.c1 * P_bar, -veh.m * P_bar
-    z_A, zd_A, zdd_A = np.dot(z_bar, wk.Phi), np.dot(zd_bar, wk.Phi), np.dot(zdd_bar, wk.Phi)
-    for n in range(N):
-        u_bar[nq + n] += z_A[n]
-        v_bar[nq + n] += zd_A[n]
-        a_bar[nq + n] += zdd_A[n]
-    for w in range(W):
-        u_bar[nq + N + w] += z_bar[w]
-    if s.e != 0.0:
-        u_A = s.V * np.dot(zd_bar, wk.dPhi) + s.V * s.V * np.dot(zdd_bar, wk.ddPhi)
-        v_A = 2 * s.V * np.dot(zdd_bar, wk.dPhi)
+def _wheels_T(veh, s, wk, nq, P_bar, lam):
+    """The transpose of the state-linear part of compiled._wheels' P for K adjoints: adds the adjoint of each
+    row of P_bar (K, W) to that of its state, lam[k] = (u_bar, v_bar, a_bar) (K, 3, size), with z_bar = -k1
+    P_bar, z'_bar = -c1 P_bar, z''_bar = -m P_bar:
+
+        q: u_bar += Kc P_bar, v_bar += Cc P_bar;   d: u_bar += z_bar
+        A: u_bar += Phi z_bar (+ V Phi' z'_bar + V^2 Phi'' z''_bar),  v_bar += Phi z'_bar (+ 2 V Phi' z''_bar),
+           a_bar += Phi z''_bar   (the terms in brackets in the full formulation)"""
+    K, (W, N) = P_bar.shape[0], wk.Phi.shape
+    full, V = s.e != 0.0, s.V
+    t_q, t_v = np.empty((K, nq)), np.empty((K, nq))
+    _rows_dot(veh.Kc, P_bar, veh.dofs, veh.wheels, AS_IS, t_q, 1.0, 0.0)
+    _rows_dot(veh.Cc, P_bar, veh.dofs, veh.wheels, AS_IS, t_v, 1.0, 0.0)
+    bars = np.empty((3, K, W))  # z_bar, z'_bar, z''_bar
+    for k in range(K):
+        for w in range(W):
+            bars[0, k, w] = -veh.k1[w] * P_bar[k, w]
+            bars[1, k, w] = -veh.c1[w] * P_bar[k, w]
+            bars[2, k, w] = -veh.m[w] * P_bar[k, w]
+    to_A = np.zeros((3, K, N))  # into u_bar, v_bar, a_bar of the modes
+    _times(bars[0], wk.Phi, to_A[0], 1.0, 0.0)
+    _times(bars[1], wk.Phi, to_A[1], 1.0, 0.0)
+    _times(bars[2], wk.Phi, to_A[2], 1.0, 0.0)
+    if full:
+        _times(bars[1], wk.dPhi, to_A[0], V, 1.0)
+        _times(bars[2], wk.ddPhi, to_A[0], V * V, 1.0)
+        _times(bars[2], wk.dPhi, to_A[1], 2.0 * V, 1.0)
+    for k in range(K):  # loops, not assignments of arrays to slices (compiled.py's note)
+        for m in range(nq):
+            lam[k, 0, m] += t_q[k, m]
+            lam[k, 1, m] += t_v[k, m]
         for n in range(N):
-            u_bar[nq + n] += u_A[n]
-            v_bar[nq + n] += v_A[n]
+            for r in range(3):
+                lam[k, r, nq + n] += to_A[r, k, n]
+        for w in range(W):
+            lam[k, 0, nq + N + w] += bars[0, k, w]
 
 
 # --- the sweeps ------------------------------------------------------------------------------------
@@ -456,11 +470,11 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
 
 
 @numba.njit(cache=True)
-def primal(times, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, rows, signals, states):
+def primal(times, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, rows, signals, solved):
     """The primal steps (compiled._advance) on state = (u, v, a) (3, size) in place: the signals at the
-    recorded steps ``rows`` into ``signals`` (with the wheel forces of the step's solve) and, when states has a
-    row per step, every state after its step. Returns the index of the first step whose state is not finite,
-    -1 for none."""
+    recorded steps ``rows`` into ``signals`` (with the wheel forces of the step's solve) and, when solved has a
+    row per step, each step's solved unknowns (before its Newmark update; :func:`replay` makes the states of
+    them). Returns the index of the first step whose state is not finite, -1 for none."""
     N, W = trk.Lam.size, veh.x0.size
     u, v, a = state[0], state[1], state[2]
     new, P = np.empty(u.size), np.empty(W)
@@ -469,14 +483,26 @@ def primal(times, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, r
     for i in range(times.size):
         if not _step(s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
             return i
-        _newmark_update(u, v, a, new, nq + N, s)
-        if states.shape[0] == times.size:
+        if solved.shape[0] == times.size:
             for k in range(u.size):
-                states[i, 0, k], states[i, 1, k], states[i, 2, k] = u[k], v[k], a[k]
+                solved[i, k] = new[k]
+        _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
             _signals(wk.x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1
     return -1
+
+
+@numba.njit(cache=True)
+def replay(solved, dynamic, s, states):
+    """The states of a run from its solved unknowns (primal's ``solved``): states[0] = (u, v, a) (3, size) in,
+    states[i + 1] that after step i's Newmark update of solved[i] (compiled._newmark_update, the same arithmetic
+    as the run's, so the same states)."""
+    u, v, a = states[0, 0].copy(), states[0, 1].copy(), states[0, 2].copy()
+    for i in range(solved.shape[0]):
+        _newmark_update(u, v, a, solved[i], dynamic, s)
+        for k in range(u.size):
+            states[i + 1, 0, k], states[i + 1, 1, k], states[i + 1, 2, k] = u[k], v[k], a[k]
 
 
 P_NORM = 8.0  # exponent of the p-norm outputs (runtime/sensitivities.py): a smooth stand-in for a peak
@@ -623,20 +649,23 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
     K = lam.shape[0]  # the entries' adjoints together: the transposed solve takes them as rows
     q_bar, A_bar, d_bar = np.empty((K, nq)), np.empty((K, N)), np.empty((K, W))
     f_bar, w_bar, bA_bar, bd_bar = np.empty((K, nq)), np.empty((K, W)), np.empty((K, N)), np.empty((K, W))
-    new_bar = np.empty(size)
+    slots, P_bar, new_bar = np.empty((K, loads.shape[1])), np.empty((K, W)), np.empty(size)
     for i in range(times.size - 1, 0, -1):
         t = times[i]
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
         _operator(s.V * t, veh, trk, s, wk, dirs.shapes)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
+        if recorded[i] >= 0:  # the seeds of the state's signals, the wheel forces' back to the state at once
+            for k in range(K):
+                g = seeds[recorded[i], k]
+                seeded = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], g, t, u, nq, P, loads, nq,
+                                   R_p, S_p, lam[k, 0], lam[k, 2], grad[k]) if g != 0.0 else np.zeros(W)
+                for w in range(W):
+                    P_bar[k, w] = seeded[w]
+            _wheels_T(veh, s, wk, nq, P_bar, lam)
         for k in range(K):
-            ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
-            if recorded[i] >= 0 and seeds[recorded[i], k] != 0.0:
-                P_bar = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], seeds[recorded[i], k], t, u, nq,
-                                  P, loads, nq, R_p, S_p, ub, ab, grad[k])
-                _wheels_T(veh, s, wk, nq, P_bar, ub, vb, ab)
-            _newmark_T(ub, vb, ab, n_dyn, s, new_bar)
+            _newmark_T(lam[k, 0], lam[k, 1], lam[k, 2], n_dyn, s, new_bar)
             for m in range(nq):
                 q_bar[k, m] = new_bar[m]
             for m in range(N):
@@ -644,11 +673,15 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
             for m in range(W):
                 d_bar[k, m] = new_bar[n_dyn + m]
         _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
-        for k in range(K):
-            for j in range(Pn):
-                L = loads[j]
-                grad[k, j] += (np.dot(f_bar[k], L[:nq]) + np.dot(w_bar[k], L[nq:nq + W])
-                               + np.dot(bA_bar[k], L[nq + W:nq + W + N]) + np.dot(bd_bar[k], L[nq + W + N:]))
+        for k in range(K):  # the slots in the loads' order (L_q | L_w | L_A | L_d): grad += slots loads^T
+            for m in range(nq):
+                slots[k, m] = f_bar[k, m]
+            for m in range(W):
+                slots[k, nq + m] = w_bar[k, m]
+                slots[k, nq + W + N + m] = bd_bar[k, m]
+            for m in range(N):
+                slots[k, nq + W + m] = bA_bar[k, m]
+        _times_T(slots, loads, grad, 1.0, 1.0)
         _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, lam)
 
 
@@ -814,7 +847,7 @@ def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes,
 
 
 @numba.njit(cache=True)
-def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s, hertz, rows, signals, states, status):
+def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s, hertz, rows, signals, solved, status):
     """primal with Hertz contact (compiled._step_hertz); status[0] as compiled._advance_hertz's, status[1] counts
     the wheel-steps with an open contact."""
     N, W = trk.Lam.size, veh.x0.size
@@ -828,13 +861,13 @@ def primal_hertz(times, r, state, nq, veh, trk, s, wk, probes, carbody, delta_s,
         if failed:
             status[0] = failed
             return i
+        if solved.shape[0] == times.size:
+            for k in range(u.size):
+                solved[i, k] = new[k]
         _newmark_update(u, v, a, new, n, s)
         for w in range(W):
             if u[n + w] <= 0.0:
                 status[1] += 1
-        if states.shape[0] == times.size:
-            for k in range(u.size):
-                states[i, 0, k], states[i, 1, k], states[i, 2, k] = u[k], v[k], a[k]
         if row < rows.size and rows[row] == i:
             _signals(wk.x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, signals[row])
             row += 1

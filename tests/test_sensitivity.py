@@ -396,27 +396,60 @@ def test_bad_override_and_several_problems_at_once(tmp_path, capsys):
 
 
 
-def test_the_reverse_sweep_across_checkpoint_segments(monkeypatch):
-    """With a checkpoint every 30 steps, 200 steps are 7 segments, each recomputed from its checkpoint: the
-    reverse gradient still equals the forward one, and no segment holds more than CHUNK + 1 states (the
-    memory of a segment, not of the run)."""
+@pytest.mark.parametrize("kept", [None, 0, 3])
+def test_the_reverse_sweep_across_checkpoint_segments(monkeypatch, kept):
+    """With a checkpoint every 30 steps, 200 steps are 7 segments, each replayed from its checkpoint and its
+    solved unknowns, kept from the primal pass (``kept`` segments' worth of KEPT_BYTES: None all of them) or
+    recomputed: the reverse gradient still equals the forward one, the primal runs once more for each segment
+    not kept, and no segment holds more than CHUNK + 1 states (the memory of a segment, not of the run)."""
     sc = scenario.load(base())
     names = [KINDS["mass"], KINDS["speed"], "track.foundation_stiffness"]
     forward = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="forward")
     monkeypatch.setattr(S, "CHUNK", 30)
-    held = []
-    adjoint = tangent.adjoint
+    if kept is not None:
+        size = S.Sweeps(sc, [], OUTPUTS).coupling.size
+        monkeypatch.setattr(S, "KEPT_BYTES", kept * 30 * size * 8)
+    held, primal_runs = [], []
+    adjoint, primal = tangent.adjoint, tangent.primal
 
     def recording(times, r, dr, ddr, r3, states, *rest):
         held.append(len(states))
         return adjoint(times, r, dr, ddr, r3, states, *rest)
 
+    def counting(times, *rest):
+        primal_runs.append(times.size)
+        return primal(times, *rest)
+
     monkeypatch.setattr(tangent, "adjoint", recording)
+    monkeypatch.setattr(tangent, "primal", counting)
     reverse = runtime.sensitivity(sc, wrt=names, of=OUTPUTS, mode="reverse")
     assert len(held) == 7 and max(held) == 31
+    assert len(primal_runs) == 7 + (0 if kept is None else 7 - kept)
     for name in names:
         f, r = flat(forward, "gradient", name), flat(reverse, "gradient", name)
         assert np.abs(f - r).max() <= 1e-8 * np.abs(f).max(), name
+
+
+def test_replayed_states_are_the_primal_states():
+    """tangent.replay makes from a run's solved unknowns the very states the run stepped through (bit for bit:
+    the reverse sweep's states are the primal's)."""
+    sc = scenario.load(base())
+    sweeps = S.Sweeps(sc, [], OUTPUTS)
+    c = sweeps.coupling
+    (u, v, a), *_ = sweeps.initial()
+    start = np.stack([u, v, a])
+    steps = 1 + np.arange(50)
+    ends, solved = [], np.empty((steps.size, c.size))
+    for n in (25, 50):  # the state after 25 and after 50 steps
+        state = start.copy()
+        sweeps._primal(steps[:n], state, np.zeros(0, dtype=np.int64), np.zeros((0, 1)), solved if n == 50 else
+                       np.empty((0, c.size)))
+        ends.append(state)
+    states = np.empty((steps.size + 1, 3, c.size))
+    states[0] = start
+    tangent.replay(solved, c.nq + c.N, sweeps.step, states)
+    assert np.array_equal(states[25], ends[0]) and np.array_equal(states[50], ends[1])
+    assert not np.array_equal(states[25], states[50])
 
 
 def test_auto_takes_the_sweep_with_fewer_directions(monkeypatch):
