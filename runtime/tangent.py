@@ -657,13 +657,16 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         if recorded[i] >= 0:  # the seeds of the state's signals, the wheel forces' back to the state at once
+            forces = False  # whether a seeded signal reads the wheel forces (not a car body's acceleration)
             for k in range(K):
                 g = seeds[recorded[i], k]
                 seeded = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], g, t, u, nq, P, loads, nq,
                                    R_p, S_p, lam[k, 0], lam[k, 2], grad[k]) if g != 0.0 else np.zeros(W)
+                forces = forces or (g != 0.0 and entries[k] >= carbody.size)
                 for w in range(W):
                     P_bar[k, w] = seeded[w]
-            _wheels_T(veh, s, wk, nq, P_bar, lam)
+            if forces:
+                _wheels_T(veh, s, wk, nq, P_bar, lam)
         for k in range(K):
             _newmark_T(lam[k, 0], lam[k, 1], lam[k, 2], n_dyn, s, new_bar)
             for m in range(nq):
