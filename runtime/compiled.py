@@ -4,10 +4,13 @@ Same algebra, same results to rounding: a chunk of steps runs in one compiled ca
 Python overhead (about 45 us a NumPy step) is paid once per chunk. The step (``_step``) is written in
 pieces that the tangent and the adjoint of the step (runtime/tangent.py) use as they are: ``_operator``
 (the mode shapes at the wheels, the residual flexibility, the Gram matrices and the factors of the
-W x W system at one time), ``_rhs`` (the Newmark right-hand side M mu + C cu in the structured slots
-below) and ``_solve`` (S^-1 of right-hand sides), both for B right-hand sides at once (the
-simulation's one, or the sensitivities' P tangent directions), with ``_rhs_T`` and ``_solve_T``
-their transposes. With Hertz contact, ``_step_hertz`` likewise.
+W x W system at one time), ``_predict`` and ``_rhs`` (the Newmark right-hand side M mu + C cu in the
+structured slots below), ``_products`` (the products of the modal vectors with the shapes at the wheels
+that the right-hand side and the solve read) and ``_solve`` (S^-1 of right-hand sides), all for B
+right-hand sides at once (the simulation's one, or the sensitivities' P tangent directions), with
+``_rhs_T`` and ``_solve_T`` their transposes. For the simulation's one, the shapes and their products are
+formed in the same loops (_shapes): each pass over the modes at a wheel forms the shapes' row and the
+six products that read it. With Hertz contact, ``_step_hertz`` likewise.
 
 A right-hand side of the compatibility step is given in four slots, (f_q, w, b_A, b_d): the vehicle
 rows f_q, a wheel-force vector w that loads the modes by Phi w and the residual rows by R w, and
@@ -356,7 +359,7 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
     """Compiles and caches the stepper that CompiledStepper.advance calls, for the signature it calls it with:
     its rows and slots C-contiguous float64 arrays, its counts int64, the types that _Fields declares. Without
     Hertz contact, on two cores: a second process compiles _operator (``third`` the literal False, as _step
-    calls it), and caches it, while this one compiles _rhs, _solve, _newmark_update and _mode_sum, and then
+    calls it), and caches it, while this one compiles _predict, _rhs, _solve, _newmark_update and _mode_sum, and then
     _advance itself, with _operator loaded from the cache once that process has ended
     (runtime.compiling.alongside). The halves take about as long; _advance's own compilation, last, stays
     serial: LLVM optimises and emits its whole call tree once more. ``ready()`` is called when what is left
@@ -367,9 +370,11 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
         ready()
         _advance_hertz.compile((F1, F2, F1, F1, F1, count) + structs + (F1, F1, I1) + (F2,) * 6 + (I1,))
         return None
-    with alongside(lambda: _operator.compile((types.float64,) + structs + (types.literal(False),))) as wait:
-        _rhs.compile(structs + (F2,) * 3 + (count,) + (F2,) * 3)
-        _solve.compile(structs + (F2,) * 8)
+    vehicle, track, step = structs[:3]
+    with alongside(lambda: _operator.compile((types.float64,) + structs + (types.literal(False), F3, F2, F3))) as wait:
+        _predict.compile((step, track) + (F2,) * 3 + (count, F3, F2))
+        _rhs.compile((vehicle, step) + (F2,) * 3 + (count, F3, F2, F2))
+        _solve.compile(structs + (F3,) + (F2,) * 8)
         _newmark_update.compile((F1,) * 4 + (count, STEP))
         _mode_sum.compile((F2, F1, count, F1))
         operator = wait()
@@ -614,7 +619,7 @@ def _lu_solve_transposed(A, pivots, b):
 # --- the track at the wheels -------------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _shapes(shift, trk, derivatives, third, wk):
+def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
     """The shapes at the points x = x0 + shift (wk.x0; the positions into wk.x): Phi[w, n] = Phi_n(x_w), with
     ``derivatives`` Phi' and Phi'', with ``third`` the third x-derivative too; zero outside 0 <= x <= length. Each
     point's row is one contiguous loop over the modes (vectorised). Beam: c sin(k_n (x0_w + shift)) = c (sin(k_n
@@ -622,7 +627,11 @@ def _shapes(shift, trk, derivatives, third, wk):
     rows cos(k_n shift), sin(k_n shift) (wk.turns, by the angle-sum recurrence over n). Hermite track: each
     point's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1, theta_e+1, then their first and
     second x-derivatives) go to ``wk.element`` and ``wk.basis``, and the shapes are those combinations of the rail
-    nodes' mode values and slopes."""
+    nodes' mode values and slopes.
+
+    With one state's modal vectors (modal (3, 1, N): mu_A, cu_A; b_A (1, N)), c = Lambda^-1 b_A goes to modal[2]
+    and the step's products at the wheels to ``at`` (_products), each summed in the loop that forms the row it
+    reads, so that no row is read again; modal (3, 0, N): the shapes only."""
     Phi, dPhi, ddPhi, d3Phi, element, basis, x, x0 = (wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi, wk.element, wk.basis,
                                                       wk.x, wk.x0)
     W, N = Phi.shape
@@ -630,29 +639,44 @@ def _shapes(shift, trk, derivatives, third, wk):
     derivatives = derivatives or third
     for w in range(W):
         x[w] = x0[w] + shift
+    fused = modal.shape[1] == 1
+    mu, cu, c = modal[0, 0], modal[1, 0], modal[2, 0]  # (empty unless fused)
+    if fused:
+        for n in range(N):
+            c[n] = trk.inv_lam[n] * b_A[0, n]
+    t0 = t1 = t2 = t3 = t4 = t5 = 0.0
     if trk.kind == SINE:
         amp, sines, cosines, turn_c, turn_s = trk.params[0], wk.sines, wk.cosines, wk.turns[0], wk.turns[1]
         step = np.pi * shift / length
         c1, s1 = np.cos(step), np.sin(step)
-        c, s = c1, s1
+        tc, ts = c1, s1
         for n in range(N):
-            turn_c[n], turn_s[n] = c, s
-            c, s = c * c1 - s * s1, s * c1 + c * s1
+            turn_c[n], turn_s[n] = tc, ts
+            tc, ts = tc * c1 - ts * s1, ts * c1 + tc * s1
         for w in range(W):
             a = amp if 0.0 <= x[w] <= length else 0.0
-            S, C, p = sines[w], cosines[w], Phi[w]
-            for n in range(N):
-                p[n] = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
+            S, C, p, dp, ddp, d3p = sines[w], cosines[w], Phi[w], dPhi[w], ddPhi[w], d3Phi[w]
             if derivatives:
-                dp, ddp, d3p = dPhi[w], ddPhi[w], d3Phi[w]
                 for n in range(N):
                     k = (n + 1) * np.pi / length
-                    dp[n] = a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
-                    ddp[n] = -k * k * p[n]
-                if third:
-                    for n in range(N):
-                        k = (n + 1) * np.pi / length
-                        d3p[n] = -k * k * dp[n]
+                    pv = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
+                    dv = a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
+                    ddv = -k * k * pv
+                    p[n], dp[n], ddp[n] = pv, dv, ddv
+                    if third:
+                        d3p[n] = -k * k * dv
+                    if fused:
+                        t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+                        t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
+            else:
+                for n in range(N):
+                    pv = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
+                    p[n] = pv
+                    if fused:
+                        t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+            if fused:
+                at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
+                t0 = t1 = t2 = t3 = t4 = t5 = 0.0
         return
     nodes, values, slopes = trk.nodes, trk.values, trk.slopes
     for w in range(W):
@@ -666,6 +690,9 @@ def _shapes(shift, trk, derivatives, third, wk):
             for j in range(12):
                 basis[w, j] = 0.0
             element[w] = -1
+            if fused:
+                for r in range(6):
+                    at[r, 0, w] = 0.0
             continue
         e, top = element[w], nodes.size - 2  # the element: nodes[e] <= x < nodes[e + 1], the last one closed:
         if e >= 0 and e < top and nodes[e + 1] <= x[w] < nodes[e + 2]:  # the point's last one or the next
@@ -691,16 +718,52 @@ def _shapes(shift, trk, derivatives, third, wk):
         g10, g11 = h10 * h, h11 * h
         if derivatives:  # the four rows read once for the three shapes
             for n in range(N):
-                p[n] = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
-                dp[n] = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
-                ddp[n] = e00 * a0[n] + e10 * b0[n] + e01 * a1[n] + e11 * b1[n]
+                pv = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
+                dv = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
+                ddv = e00 * a0[n] + e10 * b0[n] + e01 * a1[n] + e11 * b1[n]
+                p[n], dp[n], ddp[n] = pv, dv, ddv
+                if fused:
+                    t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+                    t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
         else:
             for n in range(N):
-                p[n] = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
+                pv = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
+                p[n] = pv
+                if fused:
+                    t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
         if third:
             f0, f1 = 12 / h**3, 6 / h**2
             for n in range(N):
                 d3p[n] = f0 * (a0[n] - a1[n]) + f1 * (b0[n] + b1[n])
+        if fused:
+            at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
+            t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+
+
+@numba.njit(cache=True)
+def shapes_only(N, W):
+    """The arguments (modal, b_A, at) of _shapes and _operator for the shapes without products."""
+    return np.empty((3, 0, N)), np.empty((0, N)), np.empty((6, 0, W))
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _products(wk, trk, modal, b_A, full, at):
+    """The products of B states' modal vectors with the shapes at the wheels that a step's right-hand side and
+    solve read (_rhs, _solve): c = Lambda^-1 b_A into modal[2] (modal (3, B, N): mu_A, cu_A, c), and at (6, B, W) =
+    Phi^T mu_A, Phi^T cu_A, Phi'^T cu_A, Phi^T c, Phi'^T c, Phi''^T c (those with Phi' and Phi'' in the ``full``
+    formulation), as products of the B rows with the shapes (BLAS). For one state, _shapes forms them with the
+    shapes instead."""
+    B, N = b_A.shape
+    for b in range(B):
+        for n in range(N):
+            modal[2, b, n] = trk.inv_lam[n] * b_A[b, n]
+    _times_T(modal[0], wk.Phi, at[0], 1.0, 0.0)
+    _times_T(modal[1], wk.Phi, at[1], 1.0, 0.0)
+    _times_T(modal[2], wk.Phi, at[3], 1.0, 0.0)
+    if full:
+        _times_T(modal[1], wk.dPhi, at[2], 1.0, 0.0)
+        _times_T(modal[2], wk.dPhi, at[4], 1.0, 0.0)
+        _times_T(modal[2], wk.ddPhi, at[5], 1.0, 0.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -863,11 +926,11 @@ def _grams(x, trk, wk, derivatives):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _at_positions(shift, trk, s, wk, derivatives, third):
+def _at_positions(shift, trk, s, wk, derivatives, third, modal, b_A, at):
     """The track at the wheel positions x = wk.x0 + shift (into wk.x): the shapes (their x-derivatives with
-    ``derivatives``, the third with ``third``), the residual R and the Gram matrices (_grams; G1, G2 with
-    ``derivatives``)."""
-    _shapes(shift, trk, derivatives, third, wk)
+    ``derivatives``, the third with ``third``; with one state's modal vectors their products, _shapes), the
+    residual R and the Gram matrices (_grams; G1, G2 with ``derivatives``)."""
+    _shapes(shift, trk, derivatives, third, wk, modal, b_A, at)
     if trk.kind == HERMITE:
         _hold(trk, wk, s.correction)
     if s.correction:
@@ -876,15 +939,17 @@ def _at_positions(shift, trk, s, wk, derivatives, third):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _operator(shift, veh, trk, s, wk, third):
+def _operator(shift, veh, trk, s, wk, third, modal, b_A, at):
     """Everything the solve needs at the wheel positions x = wk.x0 + shift: the shapes (with their derivatives in
-    the full formulation, and Phi''' with ``third``), R, the Gram matrices, and the LU factors of the W x W system
+    the full formulation, and Phi''' with ``third``; with one state's modal vectors, modal (3, 1, N) and b_A (1, N),
+    the step's products at the wheels ``at`` too, _shapes; with modal (3, 0, N) none), R, the Gram matrices, and the
+    LU factors of the W x W system
     M_z = I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
     (runtime.coupling.StructuredStepper), a row at a time in one pass (X, X2, Xd block diagonal by car). In the
     paper's formulation without the correction (``s.symmetric``), M_z = X H with H = X^-1 + G0 symmetric positive
     definite: the Cholesky factor of H instead."""
     full = s.e != 0.0
-    _at_positions(shift, trk, s, wk, full, third)
+    _at_positions(shift, trk, s, wk, full, third, modal, b_A, at)
     W = wk.x.size
     system, wheels, G0, G1, G2 = wk.system, veh.wheels, wk.gram[0], wk.gram[1], wk.gram[2]
     if s.symmetric:
@@ -910,26 +975,30 @@ def _operator(shift, veh, trk, s, wk, third):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
-    """M mu + C cu of the compatibility step in the slots (f_q, w, b_A) (no loads; b_d = 0), mu and cu the
-    Newmark predictors (a0 u + a2 v + a3 a, a1 u + a4 v + a5 a) of q and A:
-
-        f_q = M mu_q + C cu_q - Cc Phi^T cu_A,   b_A = mu_A + D cu_A
-        w = m Phi^T mu_A + c1 Phi^T cu_A - Cc^T cu_q (+ 2 V m Phi'^T cu_A in the full formulation)
-
-    for B states at once: u, v, a (B, size), f_q (B, nq), w (B, W), b_A (B, N) (the primal B = 1, the tangent
-    directions B = P, so that the products with the shapes are matrix products)."""
+def _predict(s, trk, u, v, a, nq, modal, b_A):
+    """The Newmark predictors of the modes of B states u, v, a (B, size), mu_A = a0 u + a2 v + a3 a and cu_A = a1 u
+    + a4 v + a5 a, into modal[0] and modal[1] (modal (3, B, N)), and the modal slot of the compatibility step's
+    right-hand side, b_A = mu_A + D cu_A (B, N)."""
     B, N, D = u.shape[0], trk.Lam.size, trk.D
-    modal = np.empty((2 * B, N))  # mu_A of each state, then cu_A of each
     for b in range(B):
         for n in range(N):
             un, vn, an = u[b, nq + n], v[b, nq + n], a[b, nq + n]
-            modal[b, n] = s.a0 * un + s.a2 * vn + s.a3 * an
-            modal[B + b, n] = s.a1 * un + s.a4 * vn + s.a5 * an
-            b_A[b, n] = modal[b, n] + D[n] * modal[B + b, n]
-    W, m, c1 = w.shape[1], veh.m, veh.c1
-    at_wheels = np.empty((2 * B, W))  # (Phi^T mu_A, Phi^T cu_A)
-    _times_T(modal, wk.Phi, at_wheels, 1.0, 0.0)
+            mu, cu = s.a0 * un + s.a2 * vn + s.a3 * an, s.a1 * un + s.a4 * vn + s.a5 * an
+            modal[0, b, n], modal[1, b, n] = mu, cu
+            b_A[b, n] = mu + D[n] * cu
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _rhs(veh, s, u, v, a, nq, at, f_q, w):
+    """M mu + C cu of the compatibility step in the vehicle and wheel-force slots (f_q, w) (no loads; the modal
+    slot is _predict's b_A, and b_d = 0), mu and cu the Newmark predictors (a0 u + a2 v + a3 a, a1 u + a4 v + a5 a)
+    of q and A, with the products at the wheels ``at`` (_products):
+
+        f_q = M mu_q + C cu_q - Cc Phi^T cu_A
+        w = m Phi^T mu_A + c1 Phi^T cu_A - Cc^T cu_q (+ 2 V m Phi'^T cu_A in the full formulation)
+
+    for B states at once: u, v, a (B, size), f_q (B, nq), w (B, W) (the primal B = 1, the tangent directions B = P)."""
+    B, W, m, c1 = u.shape[0], w.shape[1], veh.m, veh.c1
     mu_q, cu_q = np.empty((B, nq)), np.empty((B, nq))
     for b in range(B):
         for k in range(nq):
@@ -938,24 +1007,21 @@ def _rhs(veh, trk, s, wk, u, v, a, nq, f_q, w, b_A):
     dofs, wheels = veh.dofs, veh.wheels
     _rows_dot(veh.M, mu_q, dofs, dofs, AS_IS, f_q, 1.0, 0.0)
     _rows_dot(veh.C, cu_q, dofs, dofs, AS_IS, f_q, 1.0, 1.0)
-    _rows_dot(veh.Cc, at_wheels[B:], dofs, wheels, AS_IS, f_q, -1.0, 1.0)
+    _rows_dot(veh.Cc, at[1], dofs, wheels, AS_IS, f_q, -1.0, 1.0)
     _rows_dot(veh.Cc, cu_q, dofs, wheels, TRANSPOSED, w, -1.0, 0.0)
+    V2 = 2.0 * s.V if s.e != 0.0 else 0.0  # (at[2] is not formed in the paper's formulation)
     for b in range(B):
         for j in range(W):
-            w[b, j] += m[j] * at_wheels[b, j] + c1[j] * at_wheels[B + b, j]
-    if s.e != 0.0:
-        _times_T(modal[B:], wk.dPhi, at_wheels[:B], 1.0, 0.0)
-        for b in range(B):
-            for j in range(W):
-                w[b, j] += 2.0 * s.V * m[j] * at_wheels[b, j]
+            w[b, j] += m[j] * at[0, b, j] + c1[j] * at[1, b, j] + (V2 * m[j] * at[2, b, j] if V2 != 0.0 else 0.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
+def _solve(veh, trk, s, wk, at, c, f_q, w, b_d, q, A, d, force):
     """(q, A, d) = S^-1 [f_q; b_A + Phi w; b_d + R w] by StructuredStepper's elimination, for B right-hand
-    sides at once (rows: f_q, q (B, nq), w, b_d, d, force (B, W), b_A, A (B, N)). With c = Lambda^-1 b_A, the
-    Gram matrices G_k of _operator (Phi^(k)T L_b = Phi^(k)T c + G_k P_k) and M_z = I + Y Lambda^-1 Phi + Xd R
-    the factored W x W system, the wheel forces P = P_k - z are
+    sides at once (rows: f_q, q (B, nq), w, b_d, d, force (B, W), c, A (B, N)), from c = Lambda^-1 b_A and the
+    products at the wheels ``at`` (_products: Phi^T c, Phi'^T c, Phi''^T c in at[3:6]). With the Gram matrices G_k
+    of _operator (Phi^(k)T L_b = Phi^(k)T c + G_k P_k) and M_z = I + Y Lambda^-1 Phi + Xd R the factored W x W
+    system, the wheel forces P = P_k - z are
 
         y = S_qq^-1 f_q,  P_k = w + Gq^T y,  M_z P = P_k - (X Phi^T c + X2 Phi'^T c + V^2 m Phi''^T c + Xd b_d)
         A = c + Lambda^-1 Phi P,  d = R P + b_d,  q = y + Z Phi^T A + e V Zc Phi'^T A + Zk d
@@ -963,18 +1029,12 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     (written into ``force``: Lambda A = b_A + Phi P, the force that loads the modes). In the symmetric form
     (``s.symmetric``: M_z = X H, H = X^-1 + G0 by its Cholesky factor) the system is H P = X^-1 P_k - Phi^T c."""
     full = s.e != 0.0
-    B, N, W = f_q.shape[0], b_A.shape[1], w.shape[1]
+    B, N, W = f_q.shape[0], c.shape[1], w.shape[1]
     dofs, wheels, inv_lam, m = veh.dofs, veh.wheels, trk.inv_lam, veh.m
-    y, P_k, c = np.empty(f_q.shape), w.copy(), np.empty(b_A.shape)
-    Pc, P1c, at = np.empty((B, W)), np.empty((B, W)), np.empty((B, W))
+    y, P_k, t_w = np.empty(f_q.shape), w.copy(), np.empty((B, W))
+    Pc, P1c = at[3], at[4]
     _rows_dot(veh.Sinv, f_q, dofs, dofs, AS_IS, y, 1.0, 0.0)
     _rows_dot(veh.Gq, y, dofs, wheels, TRANSPOSED, P_k, 1.0, 1.0)
-    for b in range(B):
-        for n in range(N):
-            c[b, n] = b_A[b, n] * inv_lam[n]
-    _times_T(c, wk.Phi, Pc, 1.0, 0.0)
-    if full:
-        _times_T(c, wk.dPhi, P1c, 1.0, 0.0)
     if s.symmetric:
         _rows_dot(veh.Xinv, P_k, wheels, wheels, AS_IS, force, 1.0, 0.0)
         for b in range(B):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
@@ -985,14 +1045,10 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     else:
         for b in range(B):
             for j in range(W):
-                force[b, j] = P_k[b, j]
+                force[b, j] = P_k[b, j] - (s.V * s.V * m[j] * at[5, b, j] if full else 0.0)
         _rows_dot(veh.X, Pc, wheels, wheels, AS_IS, force, -1.0, 1.0)
         if full:
             _rows_dot(veh.X2, P1c, wheels, wheels, AS_IS, force, -1.0, 1.0)
-            _times_T(c, wk.ddPhi, at, 1.0, 0.0)
-            for b in range(B):
-                for j in range(W):
-                    force[b, j] -= s.V * s.V * m[j] * at[b, j]
         if s.correction:
             _rows_dot(veh.Xd, b_d, wheels, wheels, AS_IS, force, -1.0, 1.0)
         _lu_solve_rows(wk.system, wk.pivots, force)
@@ -1003,9 +1059,9 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
         for k in range(y.shape[1]):
             q[b, k] = y[b, k]
         for j in range(W):
-            at[b, j] = Pc[b, j]
-    _times_T(force, wk.gram[0], at, 1.0, 1.0)
-    _rows_dot(veh.Z, at, dofs, wheels, AS_IS, q, 1.0, 1.0)
+            t_w[b, j] = Pc[b, j]
+    _times_T(force, wk.gram[0], t_w, 1.0, 1.0)
+    _rows_dot(veh.Z, t_w, dofs, wheels, AS_IS, q, 1.0, 1.0)
     if s.correction:
         for b in range(B):
             for j in range(W):
@@ -1017,28 +1073,32 @@ def _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, force):
     if full:
         for b in range(B):
             for j in range(W):
-                at[b, j] = P1c[b, j]
-        _times_T(force, wk.gram[1], at, 1.0, 1.0)
-        _rows_dot(veh.Zc, at, dofs, wheels, AS_IS, q, s.e * s.V, 1.0)
+                t_w[b, j] = P1c[b, j]
+        _times_T(force, wk.gram[1], t_w, 1.0, 1.0)
+        _rows_dot(veh.Zc, t_w, dofs, wheels, AS_IS, q, s.e * s.V, 1.0)
 
 
 @numba.njit(cache=True, fastmath=_FAST, inline="always")
 def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
-    """One compatibility step from the state (u, v, a) (1-d) to the wheel positions wk.x0 + shift: _operator (the shapes'
-    third derivative with ``third``), _rhs with the state-free loads (f_q += Kc r + V Cc r',
-    w += P_s - k1 r - V c1 r' - V^2 m r'') and _solve; the new [q; A; d] into ``new``, the wheel forces into P.
-    Returns whether the solution is finite. Inlined into its callers (Numba IR): compiled on its own, its
-    whole call tree would be optimised once more for it, seconds of the first compilation."""
+    """One compatibility step from the state (u, v, a) (1-d) to the wheel positions wk.x0 + shift: _predict,
+    _operator (the shapes' third derivative with ``third``, and the products at the wheels with the shapes), _rhs
+    with the state-free loads (f_q += Kc r + V Cc r', w += P_s - k1 r - V c1 r' - V^2 m r'') and _solve; the new
+    [q; A; d] into ``new``, the wheel forces into P. Returns whether the solution is finite. Inlined into its
+    callers (Numba IR): compiled on its own, its whole call tree would be optimised once more for it, seconds
+    of the first compilation."""
     N, W, n = trk.Lam.size, wk.x0.size, u.size
     f_q, w, b_A, b_d = np.empty((1, nq)), np.empty((1, W)), np.empty((1, N)), np.zeros((1, W))
     q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
-    _operator(shift, veh, trk, s, wk, third)
-    _rhs(veh, trk, s, wk, u.reshape((1, n)), v.reshape((1, n)), a.reshape((1, n)), nq, f_q, w, b_A)
+    modal, at = np.empty((3, 1, N)), np.empty((6, 1, W))
+    u1, v1, a1 = u.reshape((1, n)), v.reshape((1, n)), a.reshape((1, n))
+    _predict(s, trk, u1, v1, a1, nq, modal, b_A)
+    _operator(shift, veh, trk, s, wk, third, modal, b_A, at)
+    _rhs(veh, s, u1, v1, a1, nq, at, f_q, w)
     for k in range(nq):
         f_q[0, k] += load_q[k]
     for j in range(W):
         w[0, j] += load_w[j]
-    _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, P.reshape((1, W)))
+    _solve(veh, trk, s, wk, at, modal[2], f_q, w, b_d, q, A, d, P.reshape((1, W)))
     total = 0.0  # a sum of finite numbers is finite unless it overflows
     for k in range(nq):
         new[k] = q[0, k]
@@ -1053,9 +1113,9 @@ def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar):
-    """The transpose of _solve for K adjoints at once, one a row: (f_bar, bA_bar, bd_bar) = S^-T [q_bar; A_bar;
-    d_bar], and w_bar = Phi^T bA_bar + R bd_bar (the adjoint of the wheel-force slot); q_bar, f_bar (K, nq),
-    A_bar, bA_bar (K, N), d_bar, w_bar, bd_bar (K, W). _solve's lines in reverse order, the products with the
+    """The transpose of the solve (c = Lambda^-1 b_A, its products, _solve) for K adjoints at once, one a row:
+    (f_bar, bA_bar, bd_bar) = S^-T [q_bar; A_bar; d_bar], and w_bar = Phi^T bA_bar + R bd_bar (the adjoint of the
+    wheel-force slot); q_bar, f_bar (K, nq), A_bar, bA_bar (K, N), d_bar, w_bar, bd_bar (K, W). _solve's lines in reverse order, the products with the
     shapes as products of the K rows with them (_times, _times_T), the adjoints that meet the same shape summed
     first:
 
@@ -1123,8 +1183,9 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _rhs_T(veh, trk, s, wk, f_bar, w_bar, bA_bar, nq, lam):
-    """The transpose of _rhs for K adjoints (rows of f_bar (K, nq), w_bar (K, W), bA_bar (K, N)), added to the
-    q and A entries of lam[k] = (u_bar, v_bar, a_bar) (K, 3, size):
+    """The transpose of the right-hand side (_predict, _products' Phi^T mu_A, Phi^T cu_A, Phi'^T cu_A, _rhs) for
+    K adjoints (rows of f_bar (K, nq), w_bar (K, W), bA_bar (K, N)), added to the q and A entries of lam[k] =
+    (u_bar, v_bar, a_bar) (K, 3, size):
 
         mu_q = M f_bar,  cu_q = C f_bar - Cc w_bar,  mu_A = bA_bar + Phi (m w_bar),
         cu_A = D bA_bar + Phi (c1 w_bar - Cc^T f_bar) + 2 V Phi' (m w_bar) (the full formulation)"""
@@ -1266,7 +1327,7 @@ def _record(row, u, v, a, nq, P, z, out_u, out_acc, out_vel, out_P, out_z):
 def _operator_hertz(shift, veh, trk, s, wk, third):
     """The shapes at wk.x0 + shift (derivatives with ``third``), R, the Gram matrices and, in wk.system, the flexibility the
     wheels and the rail show to the contact forces in a step, T = X^-1 + Phi^T Lambda^-1 Phi + R."""
-    _at_positions(shift, trk, s, wk, third, third)
+    _at_positions(shift, trk, s, wk, third, third, *shapes_only(trk.Lam.size, wk.x0.size))
     T, Xinv, G0, R = wk.system, veh.Xinv, wk.gram[0], wk.R
     for i in range(T.shape[0]):  # loops, not assignments of arrays to slices (compiled.py's note)
         for j in range(T.shape[1]):

@@ -45,9 +45,9 @@ from numba.experimental import structref
 from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
                               _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
                               _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _operator,
-                              _operator_hertz, _rhs, _rhs_T, _rhs_hertz, _rows_dot, _rows_times, _solve, _solve_T, _step,
-                              _times, _times_T,
-                              _step_hertz, _wheels, hermite_table)
+                              _operator_hertz, _predict, _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot, _rows_times,
+                              _solve, _solve_T, _step, _step_hertz, _times, _times_T, _wheels, hermite_table,
+                              shapes_only)
 
 @structref.register
 class _DirectionsType(_FieldsType):
@@ -453,8 +453,8 @@ def _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P
 def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes, carbody, loads, y, dY):
     """At one state of time t (the start): the pseudo-loads of every direction (``loads``, rows L_q | L_w |
     L_A | L_d), the signals y and, for the tangents (du, dv, da) (P, size), their derivatives dY (P, ny)."""
-    W = veh.x0.size
-    _operator(s.V * t, veh, trk, s, wk, dirs.shapes)
+    N, W = trk.Lam.size, veh.x0.size
+    _operator(s.V * t, veh, trk, s, wk, dirs.shapes, *shapes_only(N, W))
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -538,6 +538,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     Pn = du.shape[0]
     f_q, w, b_A, b_d = np.empty((Pn, nq)), np.empty((Pn, W)), np.empty((Pn, N)), np.empty((Pn, W))
     q, A, d, dP, new = np.empty((Pn, nq)), np.empty((Pn, N)), np.empty((Pn, W)), np.empty((Pn, W)), np.empty(u.size)
+    modal, at = np.empty((3, Pn, N)), np.zeros((6, Pn, W))  # (at[2], at[4], at[5] only formed in the full formulation)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
@@ -555,16 +556,19 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
         if recorded:
             _sums(window[row], y, square)
         if Pn:  # every direction's step at once, with the same operator
-            _rhs(veh, trk, s, wk, du, dv, da, nq, f_q, w, b_A)
+            _predict(s, trk, du, dv, da, nq, modal, b_A)
             for j in range(Pn):  # loops, not assignments of arrays to slices
+                for k in range(N):
+                    b_A[j, k] += loads[j, nq + W + k]
+            _products(wk, trk, modal, b_A, s.e != 0.0, at)
+            _rhs(veh, s, du, dv, da, nq, at, f_q, w)
+            for j in range(Pn):
                 for k in range(nq):
                     f_q[j, k] += loads[j, k]
                 for k in range(W):
                     w[j, k] += loads[j, nq + k]
                     b_d[j, k] = loads[j, nq + W + N + k]
-                for k in range(N):
-                    b_A[j, k] += loads[j, nq + W + k]
-            _solve(veh, trk, s, wk, f_q, w, b_A, b_d, q, A, d, dP)
+            _solve(veh, trk, s, wk, at, modal[2], f_q, w, b_d, q, A, d, dP)
         for j in range(Pn):
             for k in range(nq):
                 new[k] = q[j, k]
@@ -653,7 +657,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
     for i in range(times.size - 1, 0, -1):
         t = times[i]
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
-        _operator(s.V * t, veh, trk, s, wk, dirs.shapes)
+        _operator(s.V * t, veh, trk, s, wk, dirs.shapes, *shapes_only(N, W))
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         if recorded[i] >= 0:  # the seeds of the state's signals, the wheel forces' back to the state at once

@@ -164,7 +164,7 @@ def random_step(data, seed=0):
     coupling, newmark = build(sc)
     veh, trk, s = compiled.run_constants(coupling, newmark, StructuredStepper(coupling, newmark))
     wk = compiled.work(trk, veh.x0)
-    compiled._operator(s.V * 0.03, veh, trk, s, wk, True)
+    compiled._operator(s.V * 0.03, veh, trk, s, wk, True, *compiled.shapes_only(*wk.Phi.T.shape))
     return np.random.default_rng(seed), coupling, veh, trk, s, wk
 
 
@@ -181,7 +181,9 @@ def test_the_transposed_pieces_of_the_step_are_the_transposes(formulation, corre
     if not correction:
         b_d[:] = 0.0
     q, A, d = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W))
-    compiled._solve(veh, trk, s, wk, *(x[None] for x in (f_q, w, b_A, b_d)), q, A, d, np.empty((1, W)))
+    modal, at = np.zeros((3, 1, N)), np.zeros((6, 1, W))
+    compiled._products(wk, trk, modal, b_A[None], s.e != 0.0, at)  # c = Lambda^-1 b_A and its products
+    compiled._solve(veh, trk, s, wk, at, modal[2], *(x[None] for x in (f_q, w, b_d)), q, A, d, np.empty((1, W)))
     q, A, d = q[0], A[0], d[0]
     for K in (1, 5):  # adjoints as rows: one, and several (matrix products)
         lq, lA, ld = rng.normal(size=(K, nq)), rng.normal(size=(K, N)), rng.normal(size=(K, W))
@@ -192,7 +194,9 @@ def test_the_transposed_pieces_of_the_step_are_the_transposes(formulation, corre
         assert np.all(np.abs(forward - backward) <= 1e-11 * np.abs(forward))
     u, v, a = (rng.normal(size=c.size) for _ in range(3))
     f_q, w, b_A = f_q[None], w[None], b_A[None]
-    compiled._rhs(veh, trk, s, wk, u[None], v[None], a[None], nq, f_q, w, b_A)
+    compiled._predict(s, trk, u[None], v[None], a[None], nq, modal, b_A)  # with _products, the right-hand side
+    compiled._products(wk, trk, modal, b_A, s.e != 0.0, at)
+    compiled._rhs(veh, s, u[None], v[None], a[None], nq, at, f_q, w)
     f_q, w, b_A = f_q[0], w[0], b_A[0]
     for K in (1, 5):
         mq, mw, mA = rng.normal(size=(K, nq)), rng.normal(size=(K, W)), rng.normal(size=(K, N))

@@ -488,7 +488,8 @@ def test_gram_matrices_from_the_table_equal_the_modal_sums(length, modes):
     errors, scales = np.zeros(3), np.zeros(3)
     for shift in np.concatenate([np.linspace(-40.0, length + 10.0, 23), -x0, length - x0]):
         # the wheels move together (the difference terms are constants of the run)
-        compiled._at_positions(shift, stepper.track, stepper.step_constants, wk, True, False)
+        compiled._at_positions(shift, stepper.track, stepper.step_constants, wk, True, False,
+                                *compiled.shapes_only(*wk.Phi.T.shape))
         for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
             exact = shapes @ (wk.Phi * stepper.track.inv_lam).T
             errors[k] = max(errors[k], np.abs(wk.gram[k] - exact).max())

@@ -501,7 +501,8 @@ def test_gram_matrices_from_the_rail_flexibility_equal_the_modal_sums(tmp_path, 
     stepper = compiled.CompiledStepper(coupling, newmark)
     x = np.concatenate([[-1.0, 0.0, 1e-3, 10.0, 29.999, 30.0, 31.0], np.random.default_rng(0).uniform(0.0, 30.0, 9)])
     wk = compiled.work(stepper.track, x)
-    compiled._at_positions(0.0, stepper.track, stepper.step_constants, wk, True, False)
+    compiled._at_positions(0.0, stepper.track, stepper.step_constants, wk, True, False,
+                            *compiled.shapes_only(*wk.Phi.T.shape))
     for k, shapes in enumerate((wk.Phi, wk.dPhi, wk.ddPhi)):
         exact = shapes @ (wk.Phi * stepper.track.inv_lam).T
         assert np.abs(wk.gram[k] - exact).max() < 1e-12 * np.abs(exact).max(), k
@@ -524,9 +525,11 @@ def test_the_held_blocks_follow_the_wheels_into_new_elements(tmp_path, monkeypat
     changed = 0
     for shift in np.linspace(-x0.max() - 1.0, 31.0 - x0.min(), 40):
         before = carried.element.copy()
-        compiled._at_positions(shift, trk, s, carried, True, False)
+        compiled._at_positions(shift, trk, s, carried, True, False,
+                                *compiled.shapes_only(*carried.Phi.T.shape))
         changed += np.count_nonzero(carried.element != before)
         fresh = compiled.work(trk, x0)
-        compiled._at_positions(shift, trk, s, fresh, True, False)
+        compiled._at_positions(shift, trk, s, fresh, True, False,
+                                *compiled.shapes_only(*fresh.Phi.T.shape))
         assert np.array_equal(carried.gram, fresh.gram) and np.array_equal(carried.R, fresh.R), shift
     assert changed > 3 * x0.size  # the wheels did change elements, entering and leaving the section
