@@ -852,12 +852,10 @@ def _residual(x, trk, wk):
             terms[p] = ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
                         + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
         D, pair_sum = trk.difference[0], wk.pair_sum
-        for i in range(W):
-            for j in range(i, W):
-                on = 0.0 <= x[i] <= length and 0.0 <= x[j] <= length
-                value = D[i, j] - terms[pair_sum[i, j]] if on else 0.0
-                R[i, j] = value
-                R[j, i] = value
+        for i in range(W):  # a row at a time (pair_sum is symmetric)
+            on_i, sums, row, d = 0.0 <= x[i] <= length, pair_sum[i], R[i], D[i]
+            for j in range(W):
+                row[j] = d[j] - terms[sums[j]] if on_i and 0.0 <= x[j] <= length else 0.0
         return
     _near_forms(wk.near[1], wk.basis, R.reshape((1, W, W)), 1)
 
@@ -907,20 +905,16 @@ def _grams(x, trk, wk, derivatives):
             if derivatives:
                 terms[1, p] = _blend(table, k, 1, w0, w1, w2, w3, w4, w5)
                 terms[2, p] = _blend(table, k, 2, w0, w1, w2, w3, w4, w5)
-        D0, D1, D2 = difference[1], difference[2], difference[3]
-        for i in range(W):
-            for j in range(i, W):
-                if not (0.0 <= x[i] <= length and 0.0 <= x[j] <= length):
-                    G0[i, j], G0[j, i], G1[i, j], G1[j, i], G2[i, j], G2[j, i] = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-                    continue
-                p = pair_sum[i, j]
-                g = D0[i, j] - terms[0, p]
-                G0[i, j], G0[j, i] = g, g
+        T0, T1, T2 = terms[0], terms[1], terms[2]
+        for i in range(W):  # a row at a time (pair_sum is symmetric)
+            on_i, sums = 0.0 <= x[i] <= length, pair_sum[i]
+            g0, g1, g2, d0, d1, d2 = G0[i], G1[i], G2[i], difference[1, i], difference[2, i], difference[3, i]
+            for j in range(W):
+                on = on_i and 0.0 <= x[j] <= length
+                g0[j] = d0[j] - T0[sums[j]] if on else 0.0
                 if derivatives:
-                    plus = terms[1, p]
-                    G1[i, j], G1[j, i] = D1[i, j] - plus, D1[j, i] - plus
-                    g = D2[i, j] - terms[2, p]
-                    G2[i, j], G2[j, i] = g, g
+                    g1[j] = d1[j] - T1[sums[j]] if on else 0.0
+                    g2[j] = d2[j] - T2[sums[j]] if on else 0.0
         return
     _near_forms(wk.near[0], wk.basis, wk.gram, 3 if derivatives else 1)
 

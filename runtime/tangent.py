@@ -119,28 +119,29 @@ def _hermite_weights(s, h, top, out):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
+def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w):
     """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j)
     (symmetric), out_minus[i, j] = dT/ds at s = x_i - x_j (T even: antisymmetric; constant as the wheels move
-    together, dirs.minus_slopes), and the Hermite weights of x_i + x_j (plus_k, plus_w; k = -1 for a wheel off
-    the section) for the tables' tangents; Hermite track: out_plus[i, j] = h_i'^T G h_j (G's blocks held in wk.near
-    by the operator)."""
+    together, dirs.minus_slopes), both zero for a wheel off the section, and the node and Hermite weights of each
+    distinct sum x_i + x_j (sum_k, sum_w; wk.sum_pairs, as compiled._residual) for the tables' tangents;
+    Hermite track: out_plus[i, j] = h_i'^T G h_j (G's blocks held in wk.near by the operator)."""
     W = x.size
     length, minus_slopes = trk.params[1], dirs.minus_slopes
     if trk.kind == SINE:
-        h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
-        top = values.size - 2
-        for i in range(W):
-            for j in range(i, W):
-                plus, minus, k = 0.0, 0.0, -1
-                if 0.0 <= x[i] <= length and 0.0 <= x[j] <= length:
-                    w = plus_w[i, j]
-                    k = _hermite_weights(x[i] + x[j], h, top, w)
-                    plus = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
-                    minus = minus_slopes[i, j]
-                plus_k[i, j] = k
-                out_plus[i, j], out_plus[j, i] = plus, plus
-                out_minus[i, j], out_minus[j, i] = minus, -minus
+        h, values, slopes, pairs = trk.params[2], trk.residual[0], trk.residual[1], wk.sum_pairs
+        top, plus = values.size - 2, np.empty(pairs.shape[0])
+        for p in range(pairs.shape[0]):
+            w = sum_w[p]
+            k = _hermite_weights(max(0.0, x[pairs[p, 0]] + x[pairs[p, 1]]), h, top, w)
+            sum_k[p] = k
+            plus[p] = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
+        for i in range(W):  # a row at a time (pair_sum is symmetric)
+            on_i, sums, row_plus, row_minus, m = 0.0 <= x[i] <= length, wk.pair_sum[i], out_plus[i], out_minus[i], \
+                minus_slopes[i]
+            for j in range(W):
+                on = on_i and 0.0 <= x[j] <= length
+                row_plus[j] = plus[sums[j]] if on else 0.0
+                row_minus[j] = m[j] if on else 0.0
         return
     forms = np.empty((2, W, W))  # h_i^T G h_j, h_i'^T G h_j (compiled._near_forms, the residual's blocks)
     _near_forms(wk.near[1], wk.basis, forms, 2)
@@ -151,24 +152,31 @@ def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, plus_k, plus_w):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR):
-    """dR[i, k] of direction j (symmetric): the wheels moved by dx and the beam's table by its tangent."""
-    W = x.size
+def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, dR):
+    """dR[i, k] of direction j (symmetric): the wheels moved by dx and the beam's table by its tangent (read once
+    for each distinct sum x_i + x_k, at the nodes and weights of _residual_slopes)."""
+    W, length = x.size, trk.params[1]
     rho, table, values, slopes, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT[j, 0], dirs.dT[j, 1], dirs.dT_minus[j]
+    if trk.kind == SINE:
+        tangent = np.zeros(sum_k.size)  # the table's tangent at the distinct sums
+        if table:
+            for p in range(sum_k.size):
+                n, w = sum_k[p], sum_w[p]
+                tangent[p] = w[0] * values[n] + w[1] * slopes[n] + w[2] * values[n + 1] + w[3] * slopes[n + 1]
+        for i in range(W):
+            on_i, sums, row = 0.0 <= x[i] <= length, wk.pair_sum[i], dR[i]
+            for k in range(W):
+                value = 0.0
+                if on_i and 0.0 <= x[k] <= length:
+                    value = ((dx[i] - dx[k] + rho * (x[i] - x[k])) * slopes_minus[i, k]
+                             - (dx[i] + dx[k] + rho * (x[i] + x[k])) * slopes_plus[i, k] - tangent[sums[k]])
+                    if table:
+                        value += dT_minus[i, k]
+                row[k] = value
+        return
     for i in range(W):
         for k in range(i, W):
-            value = 0.0
-            if trk.kind == SINE:
-                n = plus_k[i, k]
-                if n >= 0:
-                    plus, minus = x[i] + x[k], x[i] - x[k]
-                    value = (dx[i] - dx[k] + rho * minus) * slopes_minus[i, k] - (dx[i] + dx[k] + rho * plus) * slopes_plus[i, k]
-                    if table:
-                        w = plus_w[i, k]
-                        value += dT_minus[i, k] - (w[0] * values[n] + w[1] * slopes[n] + w[2] * values[n + 1]
-                                                           + w[3] * slopes[n + 1])
-            else:
-                value = dx[i] * slopes_plus[i, k] + dx[k] * slopes_plus[k, i]
+            value = dx[i] * slopes_plus[i, k] + dx[k] * slopes_plus[k, i]
             dR[i, k] = value
             dR[k, i] = value
 
@@ -282,7 +290,7 @@ def _vehicle_load(veh, dirs, j, q, vq, aq, z, zd, zdd, L_q, L_w):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, r3, prod, loaded, slopes_plus,
-            slopes_minus, plus_k, plus_w, L_q, L_w, L_A, L_d, dR):
+            slopes_minus, sum_k, sum_w, L_q, L_w, L_A, L_d, dR):
     """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
     in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP. dR is filled when the residual moves."""
     N, W = trk.Lam.size, x.size
@@ -324,7 +332,7 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     L_d[:] = 0.0
     if s.correction and (moves or dirs.table[j]):
-        _residual_derivative(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
+        _residual_derivative(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, dR)
         np.dot(dR, P, L_d)
 
 
@@ -391,15 +399,16 @@ def _wheels_T(veh, s, wk, nq, P_bar, lam):
 @numba.njit(cache=True, fastmath=_FAST)
 def _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus):
     """What the pseudo-loads of every direction share at a state: the residual's slopes at the wheels with
-    their Hermite weights (plus_k, plus_w; _residual_slopes, when a direction needs them), a W x W scratch dR
+    the nodes and Hermite weights of the distinct sums x_i + x_j (sum_k, sum_w; _residual_slopes, when a direction
+    needs them), a W x W scratch dR
     and the loaded modes (_loaded_modes)."""
     N, W = trk.Lam.size, x.size
-    plus_k, plus_w = np.full((W, W), -1), np.empty((W, W, 8))
+    sum_k, sum_w = np.zeros(wk.sum_pairs.shape[0], dtype=np.int64), np.empty((wk.sum_pairs.shape[0], 8))
     if s.correction and (dirs.slopes or np.any(dirs.table)):
-        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, plus_k, plus_w)
+        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, sum_k, sum_w)
     loaded = np.zeros((3, N))
     _loaded_modes(x, wk, P, dirs.shapes, loaded)
-    return plus_k, plus_w, np.empty((W, W)), loaded
+    return sum_k, sum_w, np.empty((W, W)), loaded
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -412,11 +421,11 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
     x = veh.x0 + s.V * t
     _at_wheels(wk, u, v, a, nq, s.e != 0.0, dirs.shapes, prod)
     _wheels(veh, s, u, v, nq, prod, r, dr, ddr, veh.Ps, z, zd, zdd, P)
-    plus_k, plus_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, loaded, slopes_plus,
-                slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
+                slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
     _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
@@ -698,7 +707,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
-                  slopes_minus, plus_k, plus_w, L_q, L_z, L_A, L_d, p_G, dR):
+                  slopes_minus, sum_k, sum_w, L_q, L_z, L_A, L_d, p_G, dR):
     """The pseudo-load -dR/dp of direction j with Hertz contact at the state (u, v, a) of time t, R the rows
     of runtime.coupling's Hertz system: with P = 2 (delta/G)^(3/2) and delta_s = G (P_s/2)^(2/3),
 
@@ -726,7 +735,7 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
             L_A[m] = -(dD[m] * v[nq + m] + dw2[m] * u[nq + m])
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     if s.correction and (_moves(dirs, j) or dirs.table[j]):
-        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, plus_k, plus_w, dR)
+        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, dR)
         L_d -= np.dot(dR, P)
 
 
@@ -747,11 +756,11 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
     prod[0] = np.dot(wk.Phi, A)
     if dirs.shapes:
         prod[1] = np.dot(wk.dPhi, A)
-    plus_k, plus_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
-                      slopes_minus, plus_k, plus_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
+                      slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
     _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
