@@ -80,7 +80,8 @@ FD_STEP = 1e-4  # relative step of the central finite differences
 CHUNK = 2000  # steps per call of a sweep kernel, and between the checkpoints of the reverse sweep
 KEPT_BYTES = 256 * 2**20  # the solved unknowns the reverse sweep keeps from its primal pass (not recomputed)
 STEP = 1e-30  # relative complex step (exact to rounding for analytic functions)
-EXTRA_PRIMAL = 2  # the reverse sweep's two primal passes, in directions: reverse when it has fewer directions
+EXTRA_PRIMAL = 2  # the reverse sweep's extra work (its primal pass, the operator formed again going back), in
+# directions: reverse when it has fewer directions
 
 
 @dataclass(frozen=True)

@@ -458,7 +458,8 @@ def test_replayed_states_are_the_primal_states():
 
 def test_auto_takes_the_sweep_with_fewer_directions(monkeypatch):
     """forward (one tangent a parameter) while the parameters are no more than the output entries plus 2 (the
-    reverse sweep's two primal passes), else reverse (one adjoint an output entry)."""
+    reverse sweep's extra work: its primal pass and the operator formed again), else reverse (one adjoint an
+    output entry)."""
     class Chosen(Exception):
         pass
 
