@@ -95,10 +95,10 @@ def step_count(coupling) -> dict:
              "residual R (table, W(W+1)/2 pairs)": 25 * pairs, "Gram matrices G0, G1, G2 (table)": 56 * pairs,
              "W x W system (X G0, X2 G1, Xd R by blocks, one pass)": 2 * 3 * w2 * W + 2 * W * W,
              "LU of the W x W system (whole rows)": W * W * (W - 1),
-             "products with the shapes (7 of N W), Lambda^-1 Phi P": 7 * 2 * N * W + 2 * N,
+             "products with the shapes (7 of N W, 6 in the shapes' loops), Lambda^-1 Phi P": 7 * 2 * N * W + 2 * N,
              "LU solve, G0^T P, G1^T P": 6 * W * W,
              "vehicle blocks (M, C, S^-1; Cc, Gq, Z..; X..), Newmark": 2 * (3 * n2 + 6 * nw + 3 * w2) + 10 * (coupling.nq + N)}
-    passes = {"sines and cosines of the wheels read": 2, "shapes written": 3, "products read": 7}
+    passes = {"sines and cosines of the wheels read": 2, "shapes written": 3, "Phi read for Lambda^-1 Phi P": 1}
     return {"flops": flops, "bytes": 8 * N * W * sum(passes.values()), "passes": passes}
 
 

@@ -485,26 +485,35 @@ def _times_T(X, A, out, alpha, beta):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _rows_times(X, A):
-    """X A for X (B, n), a new array (_times)."""
-    out = np.empty((X.shape[0], A.shape[1]))
-    _times(X, A, out, 1.0, 0.0)
-    return out
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _rows_dot(A, X, rows, cols, transpose, out, alpha, beta):
     """out = alpha A x + beta out (A^T x with ``transpose`` TRANSPOSED) for each row x of X, beta 0 or 1 as in _times, A block
-    diagonal as in _block_dot: by blocks for one or two rows, as one dense product for more (faster at these
-    sizes)."""
+    diagonal as in _block_dot: by blocks for one or two rows; for more, by blocks on X^T, so that the innermost
+    loop runs over the rows (vectorised; a block's own loops are a car's few DOFs): 0.6 times the time of one dense
+    product at 10 rows, the reference train's blocks."""
     B = X.shape[0]
     if B <= 2:
         for b in range(B):
             _block_dot(A, X[b], out[b], rows, cols, transpose, alpha, beta)
-    elif transpose != AS_IS:
-        _times(X, A, out, alpha, beta)
-    else:
-        _times_T(X, A, out, alpha, beta)
+        return
+    n_in, n_out = X.shape[1], out.shape[1]
+    XT, OT = np.empty((n_in, B)), np.zeros((n_out, B))
+    for b in range(B):
+        for j in range(n_in):
+            XT[j, b] = X[b, j]
+    for k in range(rows.size - 1):
+        for i in range(rows[k], rows[k + 1]):
+            for j in range(cols[k], cols[k + 1]):
+                a = A[i, j]
+                if transpose != AS_IS:
+                    source, target = XT[i], OT[j]
+                else:
+                    source, target = XT[j], OT[i]
+                for b in range(B):
+                    target[b] += a * source[b]
+    add = beta != 0.0
+    for b in range(B):
+        for i in range(n_out):
+            out[b, i] = out[b, i] + alpha * OT[i, b] if add else alpha * OT[i, b]
 
 
 @numba.njit(cache=True, fastmath=_FAST)

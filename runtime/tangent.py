@@ -45,7 +45,7 @@ from numba.experimental import structref
 from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
                               _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
                               _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _operator,
-                              _operator_hertz, _predict, _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot, _rows_times,
+                              _operator_hertz, _predict, _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot,
                               _solve, _solve_T, _step, _step_hertz, _times, _times_T, _wheels, hermite_table,
                               shapes_only)
 
@@ -439,7 +439,15 @@ def _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P
             dY[j, k] = da[j, carbody[k]]
         for w in range(W):
             dY[j, nv + w] = -dP[j, w] / veh.Ps[w]
-    rail = _rows_times(du[:, nq:nq + N], probes.Phi) + _rows_times(dP, R_p.T) if n_p else np.zeros((du.shape[0], 0))
+    rail, probe_Phi = np.empty((du.shape[0], n_p)), probes.Phi  # Phi_p^T dA + R_p dP (a few probes: loops)
+    for j in range(du.shape[0]):
+        for k in range(n_p):
+            total = 0.0
+            for n in range(N):
+                total += probe_Phi[n, k] * du[j, nq + n]
+            for w in range(W):
+                total += R_p[k, w] * dP[j, w]
+            rail[j, k] = total
     x, dR_p = veh.x0 + s.V * t, np.empty(R_p.shape)
     for j in range(du.shape[0]):
         if dirs.vehicle[j]:
