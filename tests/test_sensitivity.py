@@ -208,6 +208,26 @@ def test_the_transposed_pieces_of_the_step_are_the_transposes(formulation, corre
         assert np.all(np.abs(forward - backward) <= 1e-11 * np.abs(forward))
 
 
+@pytest.mark.parametrize("formulation, track", [(f, t) for f in ("paper", "full") for t in ("beam", "fe")])
+def test_the_products_formed_with_the_shapes_are_the_matrix_products(formulation, track, tmp_path, monkeypatch):
+    """The step's products at the wheels that _shapes sums in its loops for one state (the simulation's step)
+    equal _products' matrix products with the shapes it formed (the tangent directions'), and c = Lambda^-1 b_A."""
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    data = fe_case(formulation) if track == "fe" else base(formulation, "static", True)
+    rng, c, veh, trk, s, wk = random_step(data)
+    N, W = c.N, c.W
+    modal, b_A = rng.normal(size=(3, 1, N)), rng.normal(size=(1, N))
+    fused, product = np.full((6, 1, W), np.nan), np.zeros((6, 1, W))
+    compiled._operator(s.V * 0.03, veh, trk, s, wk, False, modal, b_A, fused)
+    c_fused = modal[2].copy()
+    modal[2] = 0.0
+    compiled._products(wk, trk, modal, b_A, s.e != 0.0, product)
+    assert np.array_equal(c_fused, modal[2])
+    rows = [0, 1, 3] + ([2, 4, 5] if s.e != 0.0 else [])  # Phi'^T and Phi''^T only in the full formulation
+    scale = np.abs(product[rows]).max()
+    assert scale > 0.0 and np.abs(fused[rows] - product[rows]).max() <= 1e-13 * scale
+
+
 @pytest.mark.parametrize("formulation, correction", [("full", True), ("paper", True), ("full", False)])
 def test_the_pseudo_loads_are_the_derivative_of_the_coupled_equations(formulation, correction):
     """-dR/dp at a state, R = M a + C v + K u - F of Coupling.dense (the definition of the equations), by
