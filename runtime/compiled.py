@@ -524,7 +524,7 @@ def _lu_factor(A, pivots):
     left most of the work to scalar remainder loops (twice the time at W = 32). The multipliers are
     kept aside meanwhile and written below the diagonal at the end; the entries of U are computed as before."""
     n = A.shape[0]
-    L = np.zeros((n, n))
+    L = np.empty((n, n))  # the multipliers, below the diagonal (only those of the steps so far are read)
     for k in range(n):
         p = k
         for i in range(k + 1, n):
@@ -534,6 +534,7 @@ def _lu_factor(A, pivots):
         if p != k:
             for j in range(n):
                 A[k, j], A[p, j] = A[p, j], A[k, j]
+            for j in range(k):
                 L[k, j], L[p, j] = L[p, j], L[k, j]
         inv = 1.0 / A[k, k]
         top = A[k]
