@@ -649,8 +649,8 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
     derivatives = derivatives or third
     for w in range(W):
         x[w] = x0[w] + shift
-    fused = modal.shape[1] == 1
-    mu, cu, c = modal[0, 0], modal[1, 0], modal[2, 0]  # (empty unless fused)
+    fused, none = modal.shape[1] == 1, trk.inv_lam[:0]
+    mu, cu, c = (modal[0, 0], modal[1, 0], modal[2, 0]) if fused else (none, none, none)
     if fused:
         for n in range(N):
             c[n] = trk.inv_lam[n] * b_A[0, n]
