@@ -149,12 +149,12 @@ class Work(_Fields):
     point's element and Hermite basis (values, first and second x-derivatives), the Gram matrices G_k =
     (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2), and on a Hermite track the blocks of the rail's flexibility and
     residual flexibility between the wheels' elements and the elements they are of (``near``, ``held``: _hold); on
-    the beam the index of each wheel pair's sum x0_i + x0_j among the distinct ones (``pair_sum``), a pair of each
-    (``sum_pairs``) and the table's terms at those sums (``sum_terms``: T_G, T_G', T_G'', T of the residual)."""
+    the beam the index of each wheel pair's sum x0_i + x0_j among the distinct ones (``pair_sum``), those sums
+    (``sums``) and the table's terms at them (``sum_terms``: T_G, T_G', T_G'', T of the residual)."""
 
     fields = {"x0": F1, "x": F1, **dict.fromkeys(("Phi", "dPhi", "ddPhi", "d3Phi", "sines", "cosines", "turns"), F2),
               "R": F2, "system": F2, "pivots": I1, "element": I1, "basis": F2, "gram": F3,
-              "near": types.float64[:, :, :, ::1], "held": I1, "pair_sum": I2, "sum_pairs": I2, "sum_terms": F2}
+              "near": types.float64[:, :, :, ::1], "held": I1, "pair_sum": I2, "sums": F1, "sum_terms": F2}
 
 
 def _define_proxy(proxy, type_class) -> None:
@@ -274,21 +274,19 @@ def work(track: Track, x0) -> Work:
     N, W = track.Lam.size, x0.size
     sines = cosines = np.zeros((0, 0))
     near = np.zeros((2, 4 * W, 4, W) if track.kind == HERMITE else (2, 0, 4, 0))
-    pair_sum, sum_pairs = np.zeros((0, 0), dtype=np.int64), np.zeros((0, 2), dtype=np.int64)
+    pair_sum, sums = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
     if track.kind == SINE:  # k_n = n pi / L
         phase = x0[:, None] * (np.arange(1, N + 1) * np.pi / track.params[1])
         sines, cosines = np.sin(phase), np.cos(phase)
-        i, j = np.triu_indices(W)  # the distinct sums x0_i + x0_j, a pair of wheels for each
-        sums, first, index = np.unique(x0[i] + x0[j], return_index=True, return_inverse=True)
+        i, j = np.triu_indices(W)  # the distinct sums x0_i + x0_j, and each pair's
+        sums, index = np.unique(x0[i] + x0[j], return_inverse=True)
         pair_sum = np.zeros((W, W), dtype=np.int64)
         pair_sum[i, j] = pair_sum[j, i] = index
-        sum_pairs = np.stack([i[first], j[first]], axis=1)
     arrays = {name: np.zeros((W, N)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi")}
     return Work(x0=x0, x=x0.copy(), **arrays, sines=sines, cosines=cosines, turns=np.zeros((2, N)),
                 R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
                 element=np.full(W, -1), basis=np.zeros((W, 12)), gram=np.zeros((3, W, W)), near=near,
-                held=np.full(W, -2), pair_sum=pair_sum, sum_pairs=sum_pairs,
-                sum_terms=np.zeros((4, len(sum_pairs))))
+                held=np.full(W, -2), pair_sum=pair_sum, sums=sums, sum_terms=np.zeros((4, sums.size)))
 
 
 class CompiledStepper(StructuredStepper):
@@ -848,24 +846,24 @@ def _near_forms(near, basis, out, rows):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual(x, trk, wk):
-    """wk.R[i, j] = R(x_i, x_j), zero for a wheel off the section. Beam: T(x_i - x_j) - T(x_i + x_j), the
-    first term ``trk.difference`` (constant while the wheels move together), the second from the table of T
-    (hermite_table, inlined) once for each distinct x0_i + x0_j (_sum_terms); Hermite track: h_i^T G h_j, G the
-    rail DOFs' residual flexibility and h_w the basis of wheel w (_near_forms)."""
-    R, W = wk.R, x.size
+def _residual(shift, trk, wk):
+    """wk.R[i, j] = R(x_i, x_j) at the wheels x = wk.x (their reference positions moved by ``shift``), zero for a
+    wheel off the section. Beam: T(x_i - x_j) - T(x_i + x_j), the first term ``trk.difference`` (constant while the
+    wheels move together), the second from the table of T (hermite_table, inlined) once for each distinct sum,
+    wk.sums + 2 shift (_nodes); Hermite track: h_i^T G h_j, G the rail DOFs' residual flexibility and h_w the basis
+    of wheel w (_near_forms)."""
+    R, x = wk.R, wk.x
+    W = x.size
     if trk.kind == SINE:
         length, h = trk.params[1], trk.params[2]
-        values, slopes = trk.residual[0], trk.residual[1]
-        inv_h, top, pairs, terms = 1.0 / h, values.size - 2, wk.sum_pairs, wk.sum_terms[3]
-        for p in range(pairs.shape[0]):
-            u = (x[pairs[p, 0]] + x[pairs[p, 1]]) * inv_h
-            k = max(0, min(int(u), top))
-            t = u - k
-            t2 = t * t
-            t3 = t2 * t
-            terms[p] = ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
-                        + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
+        values, slopes, terms = trk.residual[0], trk.residual[1], wk.sum_terms[3]
+        nodes, t = _nodes(wk.sums, shift, h, values.size - 2)
+        for p in range(nodes.size):
+            k, u = nodes[p], t[p]
+            u2 = u * u
+            u3 = u2 * u
+            terms[p] = ((2 * u3 - 3 * u2 + 1) * values[k] + (u3 - 2 * u2 + u) * h * slopes[k]
+                        + (3 * u2 - 2 * u3) * values[k + 1] + (u3 - u2) * h * slopes[k + 1])
         D, pair_sum = trk.difference[0], wk.pair_sum
         for i in range(W):  # a row at a time (pair_sum is symmetric)
             on_i, sums, row, d = 0.0 <= x[i] <= length, pair_sum[i], R[i], D[i]
@@ -877,49 +875,60 @@ def _residual(x, trk, wk):
 # --- the compatibility step ----------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _quintic(table, u, h, top):
-    """The node k of the table at u >= 0 (the last interval closed; k = 0 below, for sums of wheels off the section,
-    which are not used) and the weights of its quintic Hermite interpolant there: T^(d)(u) = w0 T^(d)_k
+def _nodes(sums, shift, h, top):
+    """The node k and the offset t in [0, 1] of each distinct wheel sum s = sums + 2 shift on a table of spacing h,
+    s = (k + t) h (the last interval closed; k = 0 below, for sums of wheels off the section, which are not used):
+    one loop over contiguous sums that vectorises, apart from the loops that read the table at the nodes."""
+    nodes, offsets, inv_h = np.empty(sums.size, dtype=np.int64), np.empty(sums.size), 1.0 / h
+    for p in range(sums.size):
+        v = (sums[p] + 2.0 * shift) * inv_h
+        k = max(0, min(int(v), top))
+        nodes[p], offsets[p] = k, v - k
+    return nodes, offsets
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _quintic(t, h):
+    """The weights of the quintic Hermite interpolant at offset t of its interval (_nodes): T^(d) = w0 T^(d)_k
     + w1 T^(d+1)_k + w2 T^(d+2)_k + w3 T^(d)_k+1 + w4 T^(d+1)_k+1 + w5 T^(d+2)_k+1 (the h-powers of the slopes
     and curvatures in the weights)."""
-    v = u / h
-    k = max(0, min(int(v), top))
-    t = v - k
     t2 = t * t
     t3 = t2 * t
     t4 = t3 * t
     t5 = t4 * t
-    return (k, 1.0 - 10 * t3 + 15 * t4 - 6 * t5, h * (t - 6 * t3 + 8 * t4 - 3 * t5),
+    return (1.0 - 10 * t3 + 15 * t4 - 6 * t5, h * (t - 6 * t3 + 8 * t4 - 3 * t5),
             h * h * 0.5 * (t2 - 3 * t3 + 3 * t4 - t5), 10 * t3 - 15 * t4 + 6 * t5, h * (-4 * t3 + 7 * t4 - 3 * t5),
             h * h * 0.5 * (t3 - 2 * t4 + t5))
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _blend(table, k, d, w0, w1, w2, w3, w4, w5):
-    """T^(d) at the point whose node and weights _quintic gave."""
-    return (w0 * table[k, d] + w1 * table[k, d + 1] + w2 * table[k, d + 2] + w3 * table[k + 1, d]
-            + w4 * table[k + 1, d + 1] + w5 * table[k + 1, d + 2])
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _grams(x, trk, wk, derivatives):
-    """The Gram matrices G_k[i, j] = sum_n Phi_n^(k)(x_i) Phi_n(x_j) / Lambda_n at the wheels x, k = 0 (and 1, 2
+def _grams(shift, trk, wk, derivatives):
+    """The Gram matrices G_k[i, j] = sum_n Phi_n^(k)(x_i) Phi_n(x_j) / Lambda_n at the wheels x = wk.x (their
+    reference positions moved by ``shift``), k = 0 (and 1, 2
     with ``derivatives``), in O(W^2), not the O(W^2 N) of the sums; zero for a wheel off the section. Beam:
     with T_G the even table of trk.flexibility (runtime.tracks.beam.gram_table), G_k = T_G^(k)(x_i - x_j) -
     T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read from the table once for
-    each distinct x0_i + x0_j (wk.sum_pairs: the wheels move together). Hermite track: G_k = h_i^(k)T F h_j, F
-    the rail DOFs' flexibility and h_w^(k) the k-th x-derivative of wheel w's Hermite basis (_near_forms)."""
-    G0, G1, G2 = wk.gram[0], wk.gram[1], wk.gram[2]
+    each distinct sum, wk.sums + 2 shift (the wheels move together): the nodes (_nodes) and the weights
+    (_quintic) in loops of their own, which vectorise, then the table's rows at the nodes. Hermite track: G_k =
+    h_i^(k)T F h_j, F the rail DOFs' flexibility and h_w^(k) the k-th x-derivative of wheel w's Hermite basis
+    (_near_forms)."""
+    G0, G1, G2, x = wk.gram[0], wk.gram[1], wk.gram[2], wk.x
     W, table = x.size, trk.flexibility
     if trk.kind == SINE:
-        length, h, top, difference = trk.params[1], trk.params[4], table.shape[0] - 2, trk.difference
-        pairs, terms, pair_sum = wk.sum_pairs, wk.sum_terms, wk.pair_sum
-        for p in range(pairs.shape[0]):
-            k, w0, w1, w2, w3, w4, w5 = _quintic(table, x[pairs[p, 0]] + x[pairs[p, 1]], h, top)
-            terms[0, p] = _blend(table, k, 0, w0, w1, w2, w3, w4, w5)
+        length, h, difference = trk.params[1], trk.params[4], trk.difference
+        terms, pair_sum = wk.sum_terms, wk.pair_sum
+        nodes, t = _nodes(wk.sums, shift, h, table.shape[0] - 2)
+        weights = np.empty((6, nodes.size))
+        for p in range(nodes.size):
+            weights[0, p], weights[1, p], weights[2, p], weights[3, p], weights[4, p], weights[5, p] = _quintic(t[p], h)
+        for p in range(nodes.size):
+            a, b = table[nodes[p]], table[nodes[p] + 1]
+            w0, w1, w2, w3, w4, w5 = weights[0, p], weights[1, p], weights[2, p], weights[3, p], weights[4, p], \
+                weights[5, p]
+            terms[0, p] = w0 * a[0] + w1 * a[1] + w2 * a[2] + w3 * b[0] + w4 * b[1] + w5 * b[2]
             if derivatives:
-                terms[1, p] = _blend(table, k, 1, w0, w1, w2, w3, w4, w5)
-                terms[2, p] = _blend(table, k, 2, w0, w1, w2, w3, w4, w5)
+                terms[1, p] = w0 * a[1] + w1 * a[2] + w2 * a[3] + w3 * b[1] + w4 * b[2] + w5 * b[3]
+                terms[2, p] = w0 * a[2] + w1 * a[3] + w2 * a[4] + w3 * b[2] + w4 * b[3] + w5 * b[4]
         T0, T1, T2 = terms[0], terms[1], terms[2]
         for i in range(W):  # a row at a time (pair_sum is symmetric)
             on_i, sums = 0.0 <= x[i] <= length, pair_sum[i]
@@ -943,8 +952,8 @@ def _at_positions(shift, trk, s, wk, derivatives, third, modal, b_A, at):
     if trk.kind == HERMITE:
         _hold(trk, wk, s.correction)
     if s.correction:
-        _residual(wk.x, trk, wk)
-    _grams(wk.x, trk, wk, derivatives)
+        _residual(shift, trk, wk)
+    _grams(shift, trk, wk, derivatives)
 
 
 @numba.njit(cache=True, fastmath=_FAST)

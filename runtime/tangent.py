@@ -119,20 +119,20 @@ def _hermite_weights(s, h, top, out):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_slopes(x, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w):
+def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w):
     """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j)
     (symmetric), out_minus[i, j] = dT/ds at s = x_i - x_j (T even: antisymmetric; constant as the wheels move
     together, dirs.minus_slopes), both zero for a wheel off the section, and the node and Hermite weights of each
-    distinct sum x_i + x_j (sum_k, sum_w; wk.sum_pairs, as compiled._residual) for the tables' tangents;
+    distinct sum x_i + x_j = wk.sums + 2 shift (sum_k, sum_w; as compiled._residual) for the tables' tangents;
     Hermite track: out_plus[i, j] = h_i'^T G h_j (G's blocks held in wk.near by the operator)."""
     W = x.size
     length, minus_slopes = trk.params[1], dirs.minus_slopes
     if trk.kind == SINE:
-        h, values, slopes, pairs = trk.params[2], trk.residual[0], trk.residual[1], wk.sum_pairs
-        top, plus = values.size - 2, np.empty(pairs.shape[0])
-        for p in range(pairs.shape[0]):
+        h, values, slopes, sums = trk.params[2], trk.residual[0], trk.residual[1], wk.sums
+        top, plus = values.size - 2, np.empty(sums.size)
+        for p in range(sums.size):
             w = sum_w[p]
-            k = _hermite_weights(max(0.0, x[pairs[p, 0]] + x[pairs[p, 1]]), h, top, w)
+            k = _hermite_weights(max(0.0, sums[p] + 2.0 * shift), h, top, w)
             sum_k[p] = k
             plus[p] = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
         for i in range(W):  # a row at a time (pair_sum is symmetric)
@@ -397,15 +397,14 @@ def _wheels_T(veh, s, wk, nq, P_bar, lam):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus):
-    """What the pseudo-loads of every direction share at a state: the residual's slopes at the wheels with
-    the nodes and Hermite weights of the distinct sums x_i + x_j (sum_k, sum_w; _residual_slopes, when a direction
-    needs them), a W x W scratch dR
-    and the loaded modes (_loaded_modes)."""
+def _shared_by_directions(x, shift, trk, s, wk, dirs, P, slopes_plus, slopes_minus):
+    """What the pseudo-loads of every direction share at a state, its wheels at x = x0 + shift: the residual's
+    slopes at the wheels with the nodes and Hermite weights of the distinct sums x_i + x_j (sum_k, sum_w;
+    _residual_slopes, when a direction needs them), a W x W scratch dR and the loaded modes (_loaded_modes)."""
     N, W = trk.Lam.size, x.size
-    sum_k, sum_w = np.zeros(wk.sum_pairs.shape[0], dtype=np.int64), np.empty((wk.sum_pairs.shape[0], 8))
+    sum_k, sum_w = np.zeros(wk.sums.size, dtype=np.int64), np.empty((wk.sums.size, 8))
     if s.correction and (dirs.slopes or np.any(dirs.table)):
-        _residual_slopes(x, trk, wk, dirs, slopes_plus, slopes_minus, sum_k, sum_w)
+        _residual_slopes(x, shift, trk, wk, dirs, slopes_plus, slopes_minus, sum_k, sum_w)
     loaded = np.zeros((3, N))
     _loaded_modes(x, wk, P, dirs.shapes, loaded)
     return sum_k, sum_w, np.empty((W, W)), loaded
@@ -421,7 +420,7 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
     x = veh.x0 + s.V * t
     _at_wheels(wk, u, v, a, nq, s.e != 0.0, dirs.shapes, prod)
     _wheels(veh, s, u, v, nq, prod, r, dr, ddr, veh.Ps, z, zd, zdd, P)
-    sum_k, sum_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, dR, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, loaded, slopes_plus,
@@ -764,7 +763,7 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
     prod[0] = np.dot(wk.Phi, A)
     if dirs.shapes:
         prod[1] = np.dot(wk.dPhi, A)
-    sum_k, sum_w, dR, loaded = _shared_by_directions(x, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, dR, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
