@@ -866,9 +866,9 @@ def _residual(shift, trk, wk):
                         + (3 * u2 - 2 * u3) * values[k + 1] + (u3 - u2) * h * slopes[k + 1])
         D, pair_sum = trk.difference[0], wk.pair_sum
         for i in range(W):  # a row at a time (pair_sum is symmetric)
-            on_i, sums, row, d = 0.0 <= x[i] <= length, pair_sum[i], R[i], D[i]
+            on_i, index, row, d = 0.0 <= x[i] <= length, pair_sum[i], R[i], D[i]
             for j in range(W):
-                row[j] = d[j] - terms[sums[j]] if on_i and 0.0 <= x[j] <= length else 0.0
+                row[j] = d[j] - terms[index[j]] if on_i and 0.0 <= x[j] <= length else 0.0
         return
     _near_forms(wk.near[1], wk.basis, R.reshape((1, W, W)), 1)
 
@@ -904,8 +904,8 @@ def _quintic(t, h):
 @numba.njit(cache=True, fastmath=_FAST)
 def _grams(shift, trk, wk, derivatives):
     """The Gram matrices G_k[i, j] = sum_n Phi_n^(k)(x_i) Phi_n(x_j) / Lambda_n at the wheels x = wk.x (their
-    reference positions moved by ``shift``), k = 0 (and 1, 2
-    with ``derivatives``), in O(W^2), not the O(W^2 N) of the sums; zero for a wheel off the section. Beam:
+    reference positions moved by ``shift``), k = 0 (and 1, 2 with ``derivatives``), in O(W^2), not the O(W^2 N)
+    of the sums; zero for a wheel off the section. Beam:
     with T_G the even table of trk.flexibility (runtime.tracks.beam.gram_table), G_k = T_G^(k)(x_i - x_j) -
     T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read from the table once for
     each distinct sum, wk.sums + 2 shift (the wheels move together): the nodes (_nodes) and the weights
@@ -921,24 +921,24 @@ def _grams(shift, trk, wk, derivatives):
         weights = np.empty((6, nodes.size))
         for p in range(nodes.size):
             weights[0, p], weights[1, p], weights[2, p], weights[3, p], weights[4, p], weights[5, p] = _quintic(t[p], h)
-        for p in range(nodes.size):
+        for p in range(nodes.size):  # T^(d) from the columns d, d + 1, d + 2 of the rows k and k + 1
             a, b = table[nodes[p]], table[nodes[p] + 1]
-            w0, w1, w2, w3, w4, w5 = weights[0, p], weights[1, p], weights[2, p], weights[3, p], weights[4, p], \
-                weights[5, p]
+            w0, w1, w2 = weights[0, p], weights[1, p], weights[2, p]
+            w3, w4, w5 = weights[3, p], weights[4, p], weights[5, p]
             terms[0, p] = w0 * a[0] + w1 * a[1] + w2 * a[2] + w3 * b[0] + w4 * b[1] + w5 * b[2]
             if derivatives:
                 terms[1, p] = w0 * a[1] + w1 * a[2] + w2 * a[3] + w3 * b[1] + w4 * b[2] + w5 * b[3]
                 terms[2, p] = w0 * a[2] + w1 * a[3] + w2 * a[4] + w3 * b[2] + w4 * b[3] + w5 * b[4]
         T0, T1, T2 = terms[0], terms[1], terms[2]
         for i in range(W):  # a row at a time (pair_sum is symmetric)
-            on_i, sums = 0.0 <= x[i] <= length, pair_sum[i]
+            on_i, index = 0.0 <= x[i] <= length, pair_sum[i]
             g0, g1, g2, d0, d1, d2 = G0[i], G1[i], G2[i], difference[1, i], difference[2, i], difference[3, i]
             for j in range(W):
                 on = on_i and 0.0 <= x[j] <= length
-                g0[j] = d0[j] - T0[sums[j]] if on else 0.0
+                g0[j] = d0[j] - T0[index[j]] if on else 0.0
                 if derivatives:
-                    g1[j] = d1[j] - T1[sums[j]] if on else 0.0
-                    g2[j] = d2[j] - T2[sums[j]] if on else 0.0
+                    g1[j] = d1[j] - T1[index[j]] if on else 0.0
+                    g2[j] = d2[j] - T2[index[j]] if on else 0.0
         return
     _near_forms(wk.near[0], wk.basis, wk.gram, 3 if derivatives else 1)
 

@@ -136,12 +136,11 @@ def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w)
             sum_k[p] = k
             plus[p] = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
         for i in range(W):  # a row at a time (pair_sum is symmetric)
-            on_i, sums, row_plus, row_minus, m = 0.0 <= x[i] <= length, wk.pair_sum[i], out_plus[i], out_minus[i], \
-                minus_slopes[i]
+            on_i, index, row_plus, row_minus = 0.0 <= x[i] <= length, wk.pair_sum[i], out_plus[i], out_minus[i]
             for j in range(W):
                 on = on_i and 0.0 <= x[j] <= length
-                row_plus[j] = plus[sums[j]] if on else 0.0
-                row_minus[j] = m[j] if on else 0.0
+                row_plus[j] = plus[index[j]] if on else 0.0
+                row_minus[j] = minus_slopes[i, j] if on else 0.0
         return
     forms = np.empty((2, W, W))  # h_i^T G h_j, h_i'^T G h_j (compiled._near_forms, the residual's blocks)
     _near_forms(wk.near[1], wk.basis, forms, 2)
@@ -164,12 +163,12 @@ def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum
                 n, w = sum_k[p], sum_w[p]
                 tangent[p] = w[0] * values[n] + w[1] * slopes[n] + w[2] * values[n + 1] + w[3] * slopes[n + 1]
         for i in range(W):
-            on_i, sums, row = 0.0 <= x[i] <= length, wk.pair_sum[i], dR[i]
+            on_i, index, row = 0.0 <= x[i] <= length, wk.pair_sum[i], dR[i]
             for k in range(W):
                 value = 0.0
                 if on_i and 0.0 <= x[k] <= length:
                     value = ((dx[i] - dx[k] + rho * (x[i] - x[k])) * slopes_minus[i, k]
-                             - (dx[i] + dx[k] + rho * (x[i] + x[k])) * slopes_plus[i, k] - tangent[sums[k]])
+                             - (dx[i] + dx[k] + rho * (x[i] + x[k])) * slopes_plus[i, k] - tangent[index[k]])
                     if table:
                         value += dT_minus[i, k]
                 row[k] = value
