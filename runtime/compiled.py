@@ -1133,9 +1133,9 @@ def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
 def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar):
     """The transpose of the solve (c = Lambda^-1 b_A, its products, _solve) for K adjoints at once, one a row:
     (f_bar, bA_bar, bd_bar) = S^-T [q_bar; A_bar; d_bar], and w_bar = Phi^T bA_bar + R bd_bar (the adjoint of the
-    wheel-force slot); q_bar, f_bar (K, nq), A_bar, bA_bar (K, N), d_bar, w_bar, bd_bar (K, W). _solve's lines in reverse order, the products with the
-    shapes as products of the K rows with them (_times, _times_T), the adjoints that meet the same shape summed
-    first:
+    wheel-force slot); q_bar, f_bar (K, nq), A_bar, bA_bar (K, N), d_bar, w_bar, bd_bar (K, W). _solve's lines in
+    reverse order, the products with the shapes as products of the K rows with them (_times, _times_T), the
+    adjoints that meet the same shape summed first:
 
         c_bar = A_bar + Phi (Z^T q_bar - X^T P_bar) + Phi' (e V Zc^T q_bar - X2^T P_bar) - Phi'' (V^2 m P_bar)
 

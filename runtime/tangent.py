@@ -44,7 +44,7 @@ from numba.experimental import structref
 
 from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
                               _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
-                              _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _operator,
+                              _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _nodes, _operator,
                               _operator_hertz, _predict, _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot,
                               _solve, _solve_T, _step, _step_hertz, _times, _times_T, _wheels, hermite_table,
                               shapes_only)
@@ -104,18 +104,14 @@ Directions.construct, Probes.construct = staticmethod(_new_directions), staticme
 # --- what every direction shares at one step --------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _hermite_weights(s, h, top, out):
-    """The node k and the weights of hermite_table's interpolant at s >= 0, which it returns: with v, t the
-    table's values and slopes, T(s) = out[0] v_k + out[1] t_k + out[2] v_k+1 + out[3] t_k+1, T'(s) likewise
+def _hermite_weights(t, h, out):
+    """The weights of hermite_table's interpolant at offset t of the interval of node k (compiled._nodes): with
+    v, s the table's values and slopes, T = out[0] v_k + out[1] s_k + out[2] v_k+1 + out[3] s_k+1, T' likewise
     with out[4:8]."""
-    u = s / h
-    k = min(int(u), top)
-    t = u - k
     t2 = t * t
     t3 = t2 * t
     out[0], out[1], out[2], out[3] = 2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * h, 3 * t2 - 2 * t3, (t3 - t2) * h
     out[4], out[5], out[6], out[7] = (6 * t2 - 6 * t) / h, 3 * t2 - 4 * t + 1, (6 * t - 6 * t2) / h, 3 * t2 - 2 * t
-    return k
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -128,11 +124,12 @@ def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w)
     W = x.size
     length, minus_slopes = trk.params[1], dirs.minus_slopes
     if trk.kind == SINE:
-        h, values, slopes, sums = trk.params[2], trk.residual[0], trk.residual[1], wk.sums
-        top, plus = values.size - 2, np.empty(sums.size)
-        for p in range(sums.size):
-            w = sum_w[p]
-            k = _hermite_weights(max(0.0, sums[p] + 2.0 * shift), h, top, w)
+        h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
+        nodes, offsets = _nodes(wk.sums, shift, h, values.size - 2)
+        plus = np.empty(nodes.size)
+        for p in range(nodes.size):
+            k, w = nodes[p], sum_w[p]
+            _hermite_weights(offsets[p], h, w)
             sum_k[p] = k
             plus[p] = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
         for i in range(W):  # a row at a time (pair_sum is symmetric)
@@ -676,14 +673,17 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         if recorded[i] >= 0:  # the seeds of the state's signals, the wheel forces' back to the state at once
-            forces = False  # whether a seeded signal reads the wheel forces (not a car body's acceleration)
+            forces = False  # whether a seeded signal reads the wheel forces (a car body's acceleration does not)
             for k in range(K):
                 g = seeds[recorded[i], k]
-                seeded = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], g, t, u, nq, P, loads, nq,
-                                   R_p, S_p, lam[k, 0], lam[k, 2], grad[k]) if g != 0.0 else np.zeros(W)
-                forces = forces or (g != 0.0 and entries[k] >= carbody.size)
                 for w in range(W):
-                    P_bar[k, w] = seeded[w]
+                    P_bar[k, w] = 0.0
+                if g != 0.0:
+                    seeded = _signal_T(veh, trk, s, wk, dirs, probes, carbody, entries[k], g, t, u, nq, P, loads,
+                                       nq, R_p, S_p, lam[k, 0], lam[k, 2], grad[k])
+                    for w in range(W):
+                        P_bar[k, w] = seeded[w]
+                        forces = forces or seeded[w] != 0.0
             if forces:
                 _wheels_T(veh, s, wk, nq, P_bar, lam)
         for k in range(K):
