@@ -639,7 +639,10 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
 
     With one state's modal vectors (modal (3, 1, N): mu_A, cu_A; b_A (1, N)), c = Lambda^-1 b_A goes to modal[2]
     and the step's products at the wheels to ``at`` (_products), each summed in the loop that forms the row it
-    reads, so that no row is read again; modal (3, 0, N): the shapes only."""
+    reads, so that no row is read again; modal (3, 0, N): the shapes only.
+
+    Each combination of the flags has a loop of its own, free of branches: a flag tested inside a loop over the
+    modes, even one the loop never changes, kept LLVM from vectorising it (twice the time of the loop)."""
     Phi, dPhi, ddPhi, d3Phi, element, basis, x, x0 = (wk.Phi, wk.dPhi, wk.ddPhi, wk.d3Phi, wk.element, wk.basis,
                                                       wk.x, wk.x0)
     W, N = Phi.shape
@@ -652,7 +655,6 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
     if fused:
         for n in range(N):
             c[n] = trk.inv_lam[n] * b_A[0, n]
-    t0 = t1 = t2 = t3 = t4 = t5 = 0.0
     if trk.kind == SINE:
         amp, sines, cosines, turn_c, turn_s = trk.params[0], wk.sines, wk.cosines, wk.turns[0], wk.turns[1]
         step = np.pi * shift / length
@@ -664,27 +666,34 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
         for w in range(W):
             a = amp if 0.0 <= x[w] <= length else 0.0
             S, C, p, dp, ddp, d3p = sines[w], cosines[w], Phi[w], dPhi[w], ddPhi[w], d3Phi[w]
-            if derivatives:
+            t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+            if derivatives and fused:
                 for n in range(N):
                     k = (n + 1) * np.pi / length
-                    pv = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
-                    dv = a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
+                    pv, dv = a * (S[n] * turn_c[n] + C[n] * turn_s[n]), a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
                     ddv = -k * k * pv
                     p[n], dp[n], ddp[n] = pv, dv, ddv
-                    if third:
-                        d3p[n] = -k * k * dv
-                    if fused:
-                        t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
-                        t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
-            else:
+                    t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+                    t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
+            elif derivatives:
+                for n in range(N):
+                    k = (n + 1) * np.pi / length
+                    pv, dv = a * (S[n] * turn_c[n] + C[n] * turn_s[n]), a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
+                    p[n], dp[n], ddp[n] = pv, dv, -k * k * pv
+            elif fused:
                 for n in range(N):
                     pv = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
                     p[n] = pv
-                    if fused:
-                        t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+                    t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+            else:
+                for n in range(N):
+                    p[n] = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
+            if third:
+                for n in range(N):
+                    k = (n + 1) * np.pi / length
+                    d3p[n] = -k * k * dp[n]
             if fused:
                 at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
-                t0 = t1 = t2 = t3 = t4 = t5 = 0.0
         return
     nodes, values, slopes = trk.nodes, trk.values, trk.slopes
     for w in range(W):
@@ -724,28 +733,34 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
         b[8], b[9], b[10], b[11] = e00, e10, e01, e11
         a0, b0, a1, b1 = values[e], slopes[e], values[e + 1], slopes[e + 1]
         g10, g11 = h10 * h, h11 * h
-        if derivatives:  # the four rows read once for the three shapes
+        t0 = t1 = t2 = t3 = t4 = t5 = 0.0  # the four rows read once for the three shapes
+        if derivatives and fused:
             for n in range(N):
                 pv = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
                 dv = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
                 ddv = e00 * a0[n] + e10 * b0[n] + e01 * a1[n] + e11 * b1[n]
                 p[n], dp[n], ddp[n] = pv, dv, ddv
-                if fused:
-                    t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
-                    t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
-        else:
+                t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+                t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
+        elif derivatives:
+            for n in range(N):
+                p[n] = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
+                dp[n] = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
+                ddp[n] = e00 * a0[n] + e10 * b0[n] + e01 * a1[n] + e11 * b1[n]
+        elif fused:
             for n in range(N):
                 pv = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
                 p[n] = pv
-                if fused:
-                    t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+                t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+        else:
+            for n in range(N):
+                p[n] = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
         if third:
             f0, f1 = 12 / h**3, 6 / h**2
             for n in range(N):
                 d3p[n] = f0 * (a0[n] - a1[n]) + f1 * (b0[n] + b1[n])
         if fused:
             at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
-            t0 = t1 = t2 = t3 = t4 = t5 = 0.0
 
 
 @numba.njit(cache=True)
@@ -909,11 +924,11 @@ def _grams(shift, trk, wk, derivatives):
     with T_G the even table of trk.flexibility (runtime.tracks.beam.gram_table), G_k = T_G^(k)(x_i - x_j) -
     T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read from the table once for
     each distinct sum, wk.sums + 2 shift (the wheels move together): the nodes (_nodes) and the weights
-    (_quintic) in loops of their own, which vectorise, then the table's rows at the nodes. Hermite track: G_k =
+    (_quintic) in loops of their own, which vectorise, then the table's rows at the nodes and G_k's rows, each k
+    in loops of its own (no flag tested inside a loop: _shapes). Hermite track: G_k =
     h_i^(k)T F h_j, F the rail DOFs' flexibility and h_w^(k) the k-th x-derivative of wheel w's Hermite basis
     (_near_forms)."""
-    G0, G1, G2, x = wk.gram[0], wk.gram[1], wk.gram[2], wk.x
-    W, table = x.size, trk.flexibility
+    W, x, table = wk.x.size, wk.x, trk.flexibility
     if trk.kind == SINE:
         length, h, difference = trk.params[1], trk.params[4], trk.difference
         terms, pair_sum = wk.sum_terms, wk.pair_sum
@@ -921,24 +936,18 @@ def _grams(shift, trk, wk, derivatives):
         weights = np.empty((6, nodes.size))
         for p in range(nodes.size):
             weights[0, p], weights[1, p], weights[2, p], weights[3, p], weights[4, p], weights[5, p] = _quintic(t[p], h)
-        for p in range(nodes.size):  # T^(d) from the columns d, d + 1, d + 2 of the rows k and k + 1
-            a, b = table[nodes[p]], table[nodes[p] + 1]
-            w0, w1, w2 = weights[0, p], weights[1, p], weights[2, p]
-            w3, w4, w5 = weights[3, p], weights[4, p], weights[5, p]
-            terms[0, p] = w0 * a[0] + w1 * a[1] + w2 * a[2] + w3 * b[0] + w4 * b[1] + w5 * b[2]
-            if derivatives:
-                terms[1, p] = w0 * a[1] + w1 * a[2] + w2 * a[3] + w3 * b[1] + w4 * b[2] + w5 * b[3]
-                terms[2, p] = w0 * a[2] + w1 * a[3] + w2 * a[4] + w3 * b[2] + w4 * b[3] + w5 * b[4]
-        T0, T1, T2 = terms[0], terms[1], terms[2]
-        for i in range(W):  # a row at a time (pair_sum is symmetric)
-            on_i, index = 0.0 <= x[i] <= length, pair_sum[i]
-            g0, g1, g2, d0, d1, d2 = G0[i], G1[i], G2[i], difference[1, i], difference[2, i], difference[3, i]
-            for j in range(W):
-                on = on_i and 0.0 <= x[j] <= length
-                g0[j] = d0[j] - T0[index[j]] if on else 0.0
-                if derivatives:
-                    g1[j] = d1[j] - T1[index[j]] if on else 0.0
-                    g2[j] = d2[j] - T2[index[j]] if on else 0.0
+        for d in range(3 if derivatives else 1):  # T^(d) from the columns d, d + 1, d + 2 of the rows k and k + 1
+            T = terms[d]
+            for p in range(nodes.size):
+                a, b = table[nodes[p]], table[nodes[p] + 1]
+                T[p] = (weights[0, p] * a[d] + weights[1, p] * a[d + 1] + weights[2, p] * a[d + 2]
+                        + weights[3, p] * b[d] + weights[4, p] * b[d + 1] + weights[5, p] * b[d + 2])
+        for d in range(3 if derivatives else 1):
+            G, T = wk.gram[d], terms[d]
+            for i in range(W):  # a row at a time (pair_sum is symmetric)
+                on_i, index, g, e = 0.0 <= x[i] <= length, pair_sum[i], G[i], difference[1 + d, i]
+                for j in range(W):
+                    g[j] = e[j] - T[index[j]] if on_i and 0.0 <= x[j] <= length else 0.0
         return
     _near_forms(wk.near[0], wk.basis, wk.gram, 3 if derivatives else 1)
 
