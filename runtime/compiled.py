@@ -957,12 +957,7 @@ def _at_positions(shift, trk, s, wk, derivatives, third, modal, b_A, at):
     """The track at the wheel positions x = wk.x0 + shift (into wk.x): the shapes (their x-derivatives with
     ``derivatives``, the third with ``third``; with one state's modal vectors their products, _shapes), the
     residual R and the Gram matrices (_grams; G1, G2 with ``derivatives``)."""
-    if third:  # the flags as literals: each call is specialised (a flag passed on costs 1.5 x in the shapes)
-        _shapes(shift, trk, True, True, wk, modal, b_A, at)
-    elif derivatives:
-        _shapes(shift, trk, True, False, wk, modal, b_A, at)
-    else:
-        _shapes(shift, trk, False, False, wk, modal, b_A, at)
+    _shapes(shift, trk, derivatives, third, wk, modal, b_A, at)
     if trk.kind == HERMITE:
         _hold(trk, wk, s.correction)
     if s.correction:
