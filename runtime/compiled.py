@@ -665,7 +665,7 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
             tc, ts = tc * c1 - ts * s1, ts * c1 + tc * s1
         for w in range(W):
             a = amp if 0.0 <= x[w] <= length else 0.0
-            S, C, p, dp, ddp, d3p = sines[w], cosines[w], Phi[w], dPhi[w], ddPhi[w], d3Phi[w]
+            S, C, p, dp, ddp = sines[w], cosines[w], Phi[w], dPhi[w], ddPhi[w]
             t0 = t1 = t2 = t3 = t4 = t5 = 0.0
             if derivatives and fused:
                 for n in range(N):
@@ -688,12 +688,14 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
             else:
                 for n in range(N):
                     p[n] = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
-            if third:
+            if fused:
+                at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
+        if third:  # a pass of its own: in the loop over the wheels, even untaken, it took 1.5 x the time of the rest
+            for w in range(W):
+                dp, d3p = dPhi[w], d3Phi[w]
                 for n in range(N):
                     k = (n + 1) * np.pi / length
                     d3p[n] = -k * k * dp[n]
-            if fused:
-                at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
         return
     nodes, values, slopes = trk.nodes, trk.values, trk.slopes
     for w in range(W):
@@ -755,12 +757,17 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
         else:
             for n in range(N):
                 p[n] = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
-        if third:
-            f0, f1 = 12 / h**3, 6 / h**2
-            for n in range(N):
-                d3p[n] = f0 * (a0[n] - a1[n]) + f1 * (b0[n] + b1[n])
         if fused:
             at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
+    if third:  # a pass of its own, as on the beam
+        for w in range(W):
+            e, d3p = element[w], d3Phi[w]
+            if e < 0:
+                continue
+            h = nodes[e + 1] - nodes[e]
+            f0, f1, a0, b0, a1, b1 = 12 / h**3, 6 / h**2, values[e], slopes[e], values[e + 1], slopes[e + 1]
+            for n in range(N):
+                d3p[n] = f0 * (a0[n] - a1[n]) + f1 * (b0[n] + b1[n])
 
 
 @numba.njit(cache=True)
