@@ -228,6 +228,30 @@ def test_the_products_formed_with_the_shapes_are_the_matrix_products(formulation
     assert scale > 0.0 and np.abs(fused[rows] - product[rows]).max() <= 1e-13 * scale
 
 
+@pytest.mark.parametrize("track", ["beam", "fe"])
+def test_the_shapes_third_derivative_is_the_slope_of_the_second(track, tmp_path, monkeypatch):
+    """The shapes' third x-derivative (for the tangents, a pass of its own in _shapes) against the central
+    difference of their second at the wheels moved by +-eps, and the same whether or not the step's products
+    are summed with the shapes."""
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    data = fe_case("full") if track == "fe" else base("full", "static", True)
+    rng, c, veh, trk, s, wk = random_step(data)
+    N, W = c.N, c.W
+    shift, eps = s.V * 0.03, 1e-5
+    none = compiled.shapes_only(N, W)
+    compiled._shapes(shift, trk, True, True, wk, *none)
+    d3 = wk.d3Phi.copy()
+    curvature = []
+    for sign in (1.0, -1.0):
+        compiled._shapes(shift + sign * eps, trk, True, False, wk, *none)
+        curvature.append(wk.ddPhi.copy())
+    slope = (curvature[0] - curvature[1]) / (2 * eps)
+    assert np.abs(d3).max() > 0.0 and np.abs(d3 - slope).max() <= 1e-5 * np.abs(d3).max()
+    fused = rng.normal(size=(3, 1, N)), rng.normal(size=(1, N)), np.zeros((6, 1, W))
+    compiled._shapes(shift, trk, True, True, wk, *fused)
+    assert np.array_equal(wk.d3Phi, d3)
+
+
 @pytest.mark.parametrize("formulation, correction", [("full", True), ("paper", True), ("full", False)])
 def test_the_pseudo_loads_are_the_derivative_of_the_coupled_equations(formulation, correction):
     """-dR/dp at a state, R = M a + C v + K u - F of Coupling.dense (the definition of the equations), by
