@@ -589,14 +589,13 @@ def directions(sc, coupling, params: list[Parameter]):
     moving = bool(np.any(d["dx0"]) or np.any(d["dV"]))
     d["minus_slopes"], d["dT_minus"] = np.zeros((W, W)), np.zeros((P, W, W))
     if beam and sc.correction:  # the residual at the wheels' distances s = x_i - x_j: constant as they move together
-        from runtime.compiled import hermite_table
+        from runtime.tracks.beam import periodic_hermite
 
-        h, values, slopes = track.residual_table
-        for i, j in np.ndindex(W, W):
-            s = tr.x0[i] - tr.x0[j]
-            d["minus_slopes"][i, j] = np.sign(s) * hermite_table(abs(s), h, values, slopes, True)
-            for k in np.nonzero(d["table"])[0]:
-                d["dT_minus"][k, i, j] = hermite_table(abs(s), h, d["dT"][k, 0], d["dT"][k, 1], False)
+        (h, values, slopes), period = track.residual_table, 2 * track.length
+        s = tr.x0[:, None] - tr.x0[None, :]
+        d["minus_slopes"] = np.sign(s) * periodic_hermite(s, h, values, slopes, period, derivative=True)
+        for k in np.nonzero(d["table"])[0]:
+            d["dT_minus"][k] = periodic_hermite(s, h, d["dT"][k, 0], d["dT"][k, 1], period)
     d["modal"] = np.any(d["dw2"] != 0, axis=1) | np.any(d["dD"] != 0, axis=1)
     d["nonzero"] = np.stack([np.any(d[key] != 0, axis=(1, 2)) for key in ("dM", "dC", "dK", "dKc", "dCc")], axis=1)
     return Directions(**d, moving=moving, shapes=moving or bool(np.any(d["shape"])),

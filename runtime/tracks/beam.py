@@ -189,12 +189,16 @@ def gram_table(L: float, coefficients: np.ndarray) -> tuple[float, np.ndarray]:
     return 2 * L / M, table
 
 
-def periodic_hermite(s, h, values, slopes, period) -> np.ndarray:
-    """An even, ``period``-periodic function tabulated on [0, period] with its slope, at s (cubic Hermite)."""
+def periodic_hermite(s, h, values, slopes, period, derivative: bool = False) -> np.ndarray:
+    """An even, ``period``-periodic function T tabulated on [0, period] with its slope, at s (cubic Hermite);
+    with ``derivative`` its slope there, T'(|s| mod period) (dT/ds is that times sign(s))."""
     s = np.abs(np.asarray(s, dtype=float)) % period
     j = np.minimum((s / h).astype(np.int64), values.size - 2)
     t = s / h - j
     t2, t3 = t * t, t * t * t
+    if derivative:
+        return ((6 * t2 - 6 * t) * values[j] / h + (3 * t2 - 4 * t + 1) * slopes[j]
+                + (6 * t - 6 * t2) * values[j + 1] / h + (3 * t2 - 2 * t) * slopes[j + 1])
     return ((2 * t3 - 3 * t2 + 1) * values[j] + (t3 - 2 * t2 + t) * h * slopes[j]
             + (3 * t2 - 2 * t3) * values[j + 1] + (t3 - t2) * h * slopes[j + 1])
 
