@@ -197,9 +197,10 @@ print(json.dumps(best))
 """
 
 
-def against(rev: str, steps: int, rounds: int = 3) -> dict:
+def against(rev: str, steps: int, rounds: int = 5) -> dict:
     """Seconds per compiled default step of this tree and of the commit ``rev`` on each track: the best of
-    ``rounds`` child runs of each, taking turns; printed with their ratio."""
+    ``rounds`` child runs of each, taking turns (five: with three, the ratio swung by 20 % between runs on
+    this shared machine); printed with their ratio."""
     import json
     import subprocess
     import sys
