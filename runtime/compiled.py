@@ -802,19 +802,26 @@ def _products(wk, trk, modal, b_A, full, at):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def hermite_weights(t, h):
+    """The weights of the cubic Hermite interpolant at offset t in [0, 1] of an interval of length h: with v, s a
+    table's values and slopes at the interval's nodes k and k + 1, T = w0 v_k + w1 s_k + w2 v_k+1 + w3 s_k+1 and
+    T' = w4 v_k + w5 s_k + w6 v_k+1 + w7 s_k+1 (the tuple w0..w7)."""
+    t2 = t * t
+    t3 = t2 * t
+    return (2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * h, 3 * t2 - 2 * t3, (t3 - t2) * h,
+            (6 * t2 - 6 * t) / h, 3 * t2 - 4 * t + 1, (6 * t - 6 * t2) / h, 3 * t2 - 2 * t)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def hermite_table(s, h, values, slopes, derivative):
     """The cubic Hermite interpolant of a table on the nodes j h (value and slope per node) at s >= 0,
     or its derivative in s (``derivative``): runtime.tracks.beam.periodic_hermite for one point."""
     u = s / h
     k = min(int(u), values.size - 2)
-    t = u - k
-    t2 = t * t
-    t3 = t2 * t
+    w = hermite_weights(u - k, h)
     if derivative:
-        return ((6 * t2 - 6 * t) * values[k] / h + (3 * t2 - 4 * t + 1) * slopes[k]
-                + (6 * t - 6 * t2) * values[k + 1] / h + (3 * t2 - 2 * t) * slopes[k + 1])
-    return ((2 * t3 - 3 * t2 + 1) * values[k] + (t3 - 2 * t2 + t) * h * slopes[k]
-            + (3 * t2 - 2 * t3) * values[k + 1] + (t3 - t2) * h * slopes[k + 1])
+        return w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
+    return w[0] * values[k] + w[1] * slopes[k] + w[2] * values[k + 1] + w[3] * slopes[k + 1]
 
 
 @numba.njit(cache=True, fastmath=_FAST)

@@ -47,7 +47,7 @@ from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSP
                               _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _nodes, _operator,
                               _operator_hertz, _predict, _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot,
                               _solve, _solve_T, _step, _step_hertz, _times, _times_T, _wheels, hermite_table,
-                              shapes_only)
+                              hermite_weights, shapes_only)
 
 @structref.register
 class _DirectionsType(_FieldsType):
@@ -104,17 +104,6 @@ Directions.construct, Probes.construct = staticmethod(_new_directions), staticme
 # --- what every direction shares at one step --------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _hermite_weights(t, h, out):
-    """The weights of hermite_table's interpolant at offset t of the interval of node k (compiled._nodes): with
-    v, s the table's values and slopes, T = out[0] v_k + out[1] s_k + out[2] v_k+1 + out[3] s_k+1, T' likewise
-    with out[4:8]."""
-    t2 = t * t
-    t3 = t2 * t
-    out[0], out[1], out[2], out[3] = 2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * h, 3 * t2 - 2 * t3, (t3 - t2) * h
-    out[4], out[5], out[6], out[7] = (6 * t2 - 6 * t) / h, 3 * t2 - 4 * t + 1, (6 * t - 6 * t2) / h, 3 * t2 - 2 * t
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w):
     """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j)
     (symmetric), out_minus[i, j] = dT/ds at s = x_i - x_j (T even: antisymmetric; constant as the wheels move
@@ -129,7 +118,7 @@ def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w)
         plus = np.empty(nodes.size)
         for p in range(nodes.size):
             k, w = nodes[p], sum_w[p]
-            _hermite_weights(offsets[p], h, w)
+            w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7] = hermite_weights(offsets[p], h)
             sum_k[p] = k
             plus[p] = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
         for i in range(W):  # a row at a time (pair_sum is symmetric)
