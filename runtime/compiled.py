@@ -145,7 +145,8 @@ class Work(_Fields):
     """Per-step arrays: the reference positions x0 of the points (the wheels, or probes) and their positions x = x0
     + shift of the step, the shapes and their x-derivatives there wheel-major (W, N) (Phi[w, n] = Phi_n(x_w)), the
     beam's sin(k_n x0_w) and cos(k_n x0_w) (W, N; empty for a Hermite track) and the rows cos(k_n shift),
-    sin(k_n shift) of a step, R, the W x W system (factors in place, or T with Hertz contact) and its pivots, each
+    sin(k_n shift), k_n cos(k_n shift), k_n sin(k_n shift) and a scratch row of a step (``turns``), R, the W x W
+    system (factors in place, or T with Hertz contact) and its pivots, each
     point's element and Hermite basis (values, first and second x-derivatives), the Gram matrices G_k =
     (d^k Phi/dx^k)^T Lambda^-1 Phi (k = 0, 1, 2), and on a Hermite track the blocks of the rail's flexibility and
     residual flexibility between the wheels' elements and the elements they are of (``near``, ``held``: _hold); on
@@ -283,7 +284,7 @@ def work(track: Track, x0) -> Work:
         pair_sum = np.zeros((W, W), dtype=np.int64)
         pair_sum[i, j] = pair_sum[j, i] = index
     arrays = {name: np.zeros((W, N)) for name in ("Phi", "dPhi", "ddPhi", "d3Phi")}
-    return Work(x0=x0, x=x0.copy(), **arrays, sines=sines, cosines=cosines, turns=np.zeros((2, N)),
+    return Work(x0=x0, x=x0.copy(), **arrays, sines=sines, cosines=cosines, turns=np.zeros((5, N)),
                 R=np.zeros((W, W)), system=np.zeros((W, W)), pivots=np.zeros(W, dtype=np.int64),
                 element=np.full(W, -1), basis=np.zeros((W, 12)), gram=np.zeros((3, W, W)), near=near,
                 held=np.full(W, -2), pair_sum=pair_sum, sums=sums, sum_terms=np.zeros((4, sums.size)))
@@ -356,7 +357,7 @@ def stepper_kernels(hertz: bool) -> tuple[tuple, str]:
 def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
     """Compiles and caches the stepper that CompiledStepper.advance calls, for the signature it calls it with:
     its rows and slots C-contiguous float64 arrays, its counts int64, the types that _Fields declares. Without
-    Hertz contact, on two cores: a second process compiles _operator (``third`` the literal False, as _step
+    Hertz contact, on two cores: a second process compiles _operator (``kept`` the literal KEPT_PHI, as _step
     calls it), and caches it, while this one compiles _predict, _rhs, _solve, _newmark_update and _mode_sum, and then
     _advance itself, with _operator loaded from the cache once that process has ended
     (runtime.compiling.alongside). The halves take about as long; _advance's own compilation, last, stays
@@ -369,7 +370,7 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
         _advance_hertz.compile((F1, F2, F1, F1, F1, count) + structs + (F1, F1, I1) + (F2,) * 6 + (I1,))
         return None
     vehicle, track, step = structs[:3]
-    with alongside(lambda: _operator.compile((types.float64,) + structs + (types.literal(False), F3, F2, F3))) as wait:
+    with alongside(lambda: _operator.compile((types.float64,) + structs + (types.literal(KEPT_PHI), F3, F2, F3))) as wait:
         _predict.compile((step, track) + (F2,) * 3 + (count, F3, F2))
         _rhs.compile((vehicle, step) + (F2,) * 3 + (count, F3, F2, F2))
         _solve.compile(structs + (F3,) + (F2,) * 8)
@@ -410,6 +411,9 @@ _FAST = {"reassoc", "contract"}
 # Flags passed as numbers, not booleans: Numba compiles a function once per literal value of a flag
 # argument, and once for all values of a number.
 TRANSPOSED, AS_IS = 1.0, 0.0
+# Which of the shapes' rows a step leaves in its Work (``kept``): Phi only (the derivatives' rows may be stale
+# where their products were formed with them, the simulation), Phi' and Phi'' too, and Phi''' too (the tangents).
+KEPT_PHI, KEPT_DERIVATIVES, KEPT_THIRD = 0, 1, 2
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -627,19 +631,23 @@ def _lu_solve_transposed(A, pivots, b):
 # --- the track at the wheels -------------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
+def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
     """The shapes at the points x = x0 + shift (wk.x0; the positions into wk.x): Phi[w, n] = Phi_n(x_w), with
-    ``derivatives`` Phi' and Phi'', with ``third`` the third x-derivative too; zero outside 0 <= x <= length. Each
-    point's row is one contiguous loop over the modes (vectorised). Beam: c sin(k_n (x0_w + shift)) = c (sin(k_n
-    x0_w) cos(k_n shift) + cos(k_n x0_w) sin(k_n shift)), from the points' wk.sines and wk.cosines and the step's
-    rows cos(k_n shift), sin(k_n shift) (wk.turns, by the angle-sum recurrence over n). Hermite track: each
+    ``derivatives`` Phi' and Phi'', with ``kept`` KEPT_THIRD the third x-derivative too; zero outside 0 <= x <=
+    length. Each point's row is one contiguous loop over the modes (vectorised). Beam: c sin(k_n (x0_w + shift)) =
+    c (sin(k_n x0_w) cos(k_n shift) + cos(k_n x0_w) sin(k_n shift)), from the points' wk.sines and wk.cosines and
+    the step's rows cos(k_n shift), sin(k_n shift) (wk.turns, by angle sums over n, eight modes apart so that the
+    recurrence vectorises). Hermite track: each
     point's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1, theta_e+1, then their first and
     second x-derivatives) go to ``wk.element`` and ``wk.basis``, and the shapes are those combinations of the rail
     nodes' mode values and slopes.
 
     With one state's modal vectors (modal (3, 1, N): mu_A, cu_A; b_A (1, N)), c = Lambda^-1 b_A goes to modal[2]
     and the step's products at the wheels to ``at`` (_products), each summed in the loop that forms the row it
-    reads, so that no row is read again; modal (3, 0, N): the shapes only.
+    reads, so that no row is read again; modal (3, 0, N): the shapes only. On the beam, with ``kept`` KEPT_PHI,
+    the loop that forms the products writes Phi only, and forms Phi' = c k_n (C cos - S sin) from the step's rows
+    k_n cos(k_n shift), k_n sin(k_n shift) and Phi''^T c as Phi^T (-k_n^2 c), c factored out of the sums: 11
+    operations a mode, against 19 when the rows are written.
 
     Each combination of the flags has a loop of its own, free of branches: a flag tested inside a loop over the
     modes, even one the loop never changes, kept LLVM from vectorising it (twice the time of the loop)."""
@@ -647,6 +655,7 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
                                                       wk.x, wk.x0)
     W, N = Phi.shape
     length = trk.params[1]
+    third = kept == KEPT_THIRD
     derivatives = derivatives or third
     for w in range(W):
         x[w] = x0[w] + shift
@@ -657,19 +666,37 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
             c[n] = trk.inv_lam[n] * b_A[0, n]
     if trk.kind == SINE:
         amp, sines, cosines, turn_c, turn_s = trk.params[0], wk.sines, wk.cosines, wk.turns[0], wk.turns[1]
-        step = np.pi * shift / length
+        wave = np.pi / length  # k_n = n wave
+        step = wave * shift
         c1, s1 = np.cos(step), np.sin(step)
         tc, ts = c1, s1
-        for n in range(N):
+        for n in range(min(N, 8)):
             turn_c[n], turn_s[n] = tc, ts
             tc, ts = tc * c1 - ts * s1, ts * c1 + tc * s1
+        c8, s8 = np.cos(8 * step), np.sin(8 * step)
+        for n in range(8, N):  # the angle n + 1 = (n - 7) + 8, eight modes apart: vectorised
+            turn_c[n] = turn_c[n - 8] * c8 - turn_s[n - 8] * s8
+            turn_s[n] = turn_s[n - 8] * c8 + turn_c[n - 8] * s8
+        lean = fused and derivatives and kept == KEPT_PHI
+        if lean:
+            kc, ks, c2 = wk.turns[2], wk.turns[3], wk.turns[4]
+            for n in range(N):
+                k = (n + 1) * wave
+                kc[n], ks[n], c2[n] = k * turn_c[n], k * turn_s[n], -k * k * c[n]
         for w in range(W):
             a = amp if 0.0 <= x[w] <= length else 0.0
             S, C, p, dp, ddp = sines[w], cosines[w], Phi[w], dPhi[w], ddPhi[w]
             t0 = t1 = t2 = t3 = t4 = t5 = 0.0
-            if derivatives and fused:
+            if lean:
                 for n in range(N):
-                    k = (n + 1) * np.pi / length
+                    pv, dv = S[n] * turn_c[n] + C[n] * turn_s[n], C[n] * kc[n] - S[n] * ks[n]
+                    p[n] = a * pv
+                    t0, t1, t3, t5 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n], t5 + pv * c2[n]
+                    t2, t4 = t2 + dv * cu[n], t4 + dv * c[n]
+                t0, t1, t2, t3, t4, t5 = a * t0, a * t1, a * t2, a * t3, a * t4, a * t5
+            elif derivatives and fused:
+                for n in range(N):
+                    k = (n + 1) * wave
                     pv, dv = a * (S[n] * turn_c[n] + C[n] * turn_s[n]), a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
                     ddv = -k * k * pv
                     p[n], dp[n], ddp[n] = pv, dv, ddv
@@ -677,7 +704,7 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
                     t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
             elif derivatives:
                 for n in range(N):
-                    k = (n + 1) * np.pi / length
+                    k = (n + 1) * wave
                     pv, dv = a * (S[n] * turn_c[n] + C[n] * turn_s[n]), a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
                     p[n], dp[n], ddp[n] = pv, dv, -k * k * pv
             elif fused:
@@ -694,7 +721,7 @@ def _shapes(shift, trk, derivatives, third, wk, modal, b_A, at):
             for w in range(W):
                 dp, d3p = dPhi[w], d3Phi[w]
                 for n in range(N):
-                    k = (n + 1) * np.pi / length
+                    k = (n + 1) * wave
                     d3p[n] = -k * k * dp[n]
         return
     nodes, values, slopes = trk.nodes, trk.values, trk.slopes
@@ -967,11 +994,11 @@ def _grams(shift, trk, wk, derivatives):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _at_positions(shift, trk, s, wk, derivatives, third, modal, b_A, at):
+def _at_positions(shift, trk, s, wk, derivatives, kept, modal, b_A, at):
     """The track at the wheel positions x = wk.x0 + shift (into wk.x): the shapes (their x-derivatives with
-    ``derivatives``, the third with ``third``; with one state's modal vectors their products, _shapes), the
+    ``derivatives``, the rows ``kept``; with one state's modal vectors their products, _shapes), the
     residual R and the Gram matrices (_grams; G1, G2 with ``derivatives``)."""
-    _shapes(shift, trk, derivatives, third, wk, modal, b_A, at)
+    _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at)
     if trk.kind == HERMITE:
         _hold(trk, wk, s.correction)
     if s.correction:
@@ -980,9 +1007,9 @@ def _at_positions(shift, trk, s, wk, derivatives, third, modal, b_A, at):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _operator(shift, veh, trk, s, wk, third, modal, b_A, at):
+def _operator(shift, veh, trk, s, wk, kept, modal, b_A, at):
     """Everything the solve needs at the wheel positions x = wk.x0 + shift: the shapes (with their derivatives in
-    the full formulation, and Phi''' with ``third``; with one state's modal vectors, modal (3, 1, N) and b_A (1, N),
+    the full formulation, the rows ``kept``: KEPT_PHI, ...; with one state's modal vectors, modal (3, 1, N) and b_A (1, N),
     the step's products at the wheels ``at`` too, _shapes; with modal (3, 0, N) none), R, the Gram matrices, and the
     LU factors of the W x W system
     M_z = I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
@@ -990,7 +1017,7 @@ def _operator(shift, veh, trk, s, wk, third, modal, b_A, at):
     paper's formulation without the correction (``s.symmetric``), M_z = X H with H = X^-1 + G0 symmetric positive
     definite: the Cholesky factor of H instead."""
     full = s.e != 0.0
-    _at_positions(shift, trk, s, wk, full, third, modal, b_A, at)
+    _at_positions(shift, trk, s, wk, full, kept, modal, b_A, at)
     W = wk.x.size
     system, wheels, G0, G1, G2 = wk.system, veh.wheels, wk.gram[0], wk.gram[1], wk.gram[2]
     if s.symmetric:
@@ -1120,9 +1147,9 @@ def _solve(veh, trk, s, wk, at, c, f_q, w, b_d, q, A, d, force):
 
 
 @numba.njit(cache=True, fastmath=_FAST, inline="always")
-def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
+def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P):
     """One compatibility step from the state (u, v, a) (1-d) to the wheel positions wk.x0 + shift: _predict,
-    _operator (the shapes' third derivative with ``third``, and the products at the wheels with the shapes), _rhs
+    _operator (the shapes' rows ``kept`` in wk, and the products at the wheels with the shapes), _rhs
     with the state-free loads (f_q += Kc r + V Cc r', w += P_s - k1 r - V c1 r' - V^2 m r'') and _solve; the new
     [q; A; d] into ``new``, the wheel forces into P. Returns whether the solution is finite. Inlined into its
     callers (Numba IR): compiled on its own, its whole call tree would be optimised once more for it, seconds
@@ -1133,7 +1160,7 @@ def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, third, new, P):
     modal, at = np.empty((3, 1, N)), np.empty((6, 1, W))
     u1, v1, a1 = u.reshape((1, n)), v.reshape((1, n)), a.reshape((1, n))
     _predict(s, trk, u1, v1, a1, nq, modal, b_A)
-    _operator(shift, veh, trk, s, wk, third, modal, b_A, at)
+    _operator(shift, veh, trk, s, wk, kept, modal, b_A, at)
     _rhs(veh, s, u1, v1, a1, nq, at, f_q, w)
     for k in range(nq):
         f_q[0, k] += load_q[k]
@@ -1335,7 +1362,7 @@ def _advance(times, r, load_q, load_w, u, v, a, nq, veh, trk, s, wk, rows, out_u
     new, z, P = np.empty(u.size), np.empty(W), np.empty(W)
     row = 0
     for i in range(times.size):
-        if not _step(s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
+        if not _step(s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], KEPT_PHI, new, P):
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         if row < rows.size and rows[row] == i:
@@ -1368,7 +1395,8 @@ def _record(row, u, v, a, nq, P, z, out_u, out_acc, out_vel, out_P, out_z):
 def _operator_hertz(shift, veh, trk, s, wk, third):
     """The shapes at wk.x0 + shift (derivatives with ``third``), R, the Gram matrices and, in wk.system, the flexibility the
     wheels and the rail show to the contact forces in a step, T = X^-1 + Phi^T Lambda^-1 Phi + R."""
-    _at_positions(shift, trk, s, wk, third, third, *shapes_only(trk.Lam.size, wk.x0.size))
+    _at_positions(shift, trk, s, wk, third, KEPT_THIRD if third else KEPT_DERIVATIVES,
+                  *shapes_only(trk.Lam.size, wk.x0.size))
     T, Xinv, G0, R = wk.system, veh.Xinv, wk.gram[0], wk.R
     for i in range(T.shape[0]):  # loops, not assignments of arrays to slices (compiled.py's note)
         for j in range(T.shape[1]):

@@ -341,7 +341,7 @@ class Sweeps:
         x = c.train.x0 - c.origin
         wk = self.work
         # at the start: the wheels at their reference positions
-        compiled._shapes(0.0, self.track, True, True, wk, *compiled.shapes_only(*wk.Phi.T.shape))
+        compiled._shapes(0.0, self.track, True, compiled.KEPT_THIRD, wk, *compiled.shapes_only(*wk.Phi.T.shape))
         A = u[nq:nq + N]
         d1, d2, d3 = wk.dPhi @ A, wk.ddPhi @ A, wk.d3Phi @ A
         r, r1, r2, r3, _, _ = self._inputs(np.zeros(1))
@@ -667,7 +667,7 @@ def _probes(sc, coupling, dirs, track):
     n = x.size
     wk = compiled.work(track, x if n else np.zeros(1))
     if n:
-        compiled._shapes(0.0, track, True, False, wk, *compiled.shapes_only(*wk.Phi.T.shape))
+        compiled._shapes(0.0, track, True, compiled.KEPT_DERIVATIVES, wk, *compiled.shapes_only(*wk.Phi.T.shape))
     Phi, dPhi = wk.Phi[:n].T.copy(), wk.dPhi[:n].T.copy()  # (N, n) each
     alpha, gamma = dirs.shape[:, 0], dirs.shape[:, 2]
     derivative = alpha[:, None, None] * Phi[None] + gamma[:, None, None] * (x[None, None, :] * dPhi[None])

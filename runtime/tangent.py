@@ -42,7 +42,7 @@ import numpy as np
 from numba.core import types
 from numba.experimental import structref
 
-from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
+from runtime.compiled import (_FAST, AS_IS, KEPT_DERIVATIVES, KEPT_PHI, KEPT_THIRD, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
                               _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
                               _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _nodes, _operator,
                               _operator_hertz, _predict, _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot,
@@ -96,6 +96,13 @@ def _new_directions(*values):
 @numba.njit(cache=True)
 def _new_probes(*values):
     return Probes(*values)
+
+
+@numba.njit(cache=True, inline="always")
+def _kept(dirs):
+    """The shapes' rows that the tangents read (runtime.compiled.KEPT_PHI, ...): up to Phi''' when a direction
+    changes the shapes, else Phi' and Phi''."""
+    return KEPT_THIRD if dirs.shapes else KEPT_DERIVATIVES
 
 
 Directions.construct, Probes.construct = staticmethod(_new_directions), staticmethod(_new_probes)
@@ -455,7 +462,7 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
     """At one state of time t (the start): the pseudo-loads of every direction (``loads``, rows L_q | L_w |
     L_A | L_d), the signals y and, for the tangents (du, dv, da) (P, size), their derivatives dY (P, ny)."""
     N, W = trk.Lam.size, veh.x0.size
-    _operator(s.V * t, veh, trk, s, wk, dirs.shapes, *shapes_only(N, W))
+    _operator(s.V * t, veh, trk, s, wk, _kept(dirs), *shapes_only(N, W))
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
     prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -482,7 +489,7 @@ def primal(times, load_q, load_w, state, nq, veh, trk, s, wk, probes, carbody, r
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     row = 0
     for i in range(times.size):
-        if not _step(s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], False, new, P):
+        if not _step(s.V * times[i], veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], KEPT_PHI, new, P):
             return i
         if solved.shape[0] == times.size:
             for k in range(u.size):
@@ -548,7 +555,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     row = 0
     for i in range(times.size):
         t = times[i]
-        if not _step(s.V * t, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], dirs.shapes, new, P):
+        if not _step(s.V * t, veh, trk, s, wk, u, v, a, nq, load_q[i], load_w[i], _kept(dirs), new, P):
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
@@ -658,7 +665,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
     for i in range(times.size - 1, 0, -1):
         t = times[i]
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
-        _operator(s.V * t, veh, trk, s, wk, dirs.shapes, *shapes_only(N, W))
+        _operator(s.V * t, veh, trk, s, wk, _kept(dirs), *shapes_only(N, W))
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
                   prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
         if recorded[i] >= 0:  # the seeds of the state's signals, the wheel forces' back to the state at once

@@ -239,17 +239,40 @@ def test_the_shapes_third_derivative_is_the_slope_of_the_second(track, tmp_path,
     N, W = c.N, c.W
     shift, eps = s.V * 0.03, 1e-5
     none = compiled.shapes_only(N, W)
-    compiled._shapes(shift, trk, True, True, wk, *none)
+    compiled._shapes(shift, trk, True, compiled.KEPT_THIRD, wk, *none)
     d3 = wk.d3Phi.copy()
     curvature = []
     for sign in (1.0, -1.0):
-        compiled._shapes(shift + sign * eps, trk, True, False, wk, *none)
+        compiled._shapes(shift + sign * eps, trk, True, compiled.KEPT_DERIVATIVES, wk, *none)
         curvature.append(wk.ddPhi.copy())
     slope = (curvature[0] - curvature[1]) / (2 * eps)
     assert np.abs(d3).max() > 0.0 and np.abs(d3 - slope).max() <= 1e-5 * np.abs(d3).max()
     fused = rng.normal(size=(3, 1, N)), rng.normal(size=(1, N)), np.zeros((6, 1, W))
-    compiled._shapes(shift, trk, True, True, wk, *fused)
+    compiled._shapes(shift, trk, True, compiled.KEPT_THIRD, wk, *fused)
     assert np.array_equal(wk.d3Phi, d3)
+
+
+@pytest.mark.parametrize("track", ["beam", "fe"])
+def test_the_products_formed_with_the_shapes_are_those_of_the_shapes(track, tmp_path, monkeypatch):
+    """The step's six products at the wheels as _shapes forms them in its loops over the modes, with only Phi
+    kept (the simulation's leaner loop on the beam) and with every row kept (the tangents'), against the
+    products of the shapes it writes with the modal vectors."""
+    monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
+    data = fe_case("full") if track == "fe" else base("full", "static", True)
+    rng, c, veh, trk, s, wk = random_step(data)
+    N, W = c.N, c.W
+    shift = s.V * 0.03
+    compiled._shapes(shift, trk, True, compiled.KEPT_DERIVATIVES, wk, *compiled.shapes_only(N, W))
+    Phi, dPhi, ddPhi = wk.Phi.copy(), wk.dPhi.copy(), wk.ddPhi.copy()
+    modal, b_A = rng.normal(size=(3, 1, N)), rng.normal(size=(1, N))
+    mu, cu, lam_c = modal[0, 0], modal[1, 0], trk.inv_lam * b_A[0]
+    expected = np.array([Phi @ mu, Phi @ cu, dPhi @ cu, Phi @ lam_c, dPhi @ lam_c, ddPhi @ lam_c])
+    for kept in (compiled.KEPT_PHI, compiled.KEPT_DERIVATIVES):
+        at = np.zeros((6, 1, W))
+        compiled._shapes(shift, trk, True, kept, wk, modal.copy(), b_A, at)
+        assert np.abs(wk.Phi - Phi).max() <= 1e-14 * np.abs(Phi).max()
+        for row, value in zip(at[:, 0], expected):
+            assert np.abs(row - value).max() <= 1e-12 * np.abs(value).max()
 
 
 @pytest.mark.parametrize("formulation, correction", [("full", True), ("paper", True), ("full", False)])
