@@ -1312,18 +1312,30 @@ def _newmark_update(u, v, a, new, dynamic, s):
 def _at_wheels(wk, u, v, a, nq, full, every, out):
     """The modal states at the wheels: out[k] for k = 0..8 = Phi^(i)T A (i = 0..3), Phi^(i)T A' (i = 0..2),
     Phi^(i)T A'' (i = 0..1), Phi^(i) the i-th x-derivative of the shapes (``every``); else those with Phi
-    (0, 4, 7) and, with ``full`` (the full formulation), Phi'^T A, Phi'^T A', Phi''^T A (1, 5, 2)."""
-    _mode_sum(wk.Phi, u, nq, out[0])
-    _mode_sum(wk.Phi, v, nq, out[4])
-    _mode_sum(wk.Phi, a, nq, out[7])
-    if every or full:
-        _mode_sum(wk.dPhi, u, nq, out[1])
-        _mode_sum(wk.dPhi, v, nq, out[5])
-        _mode_sum(wk.ddPhi, u, nq, out[2])
-    if every:
-        _mode_sum(wk.dPhi, a, nq, out[8])
-        _mode_sum(wk.ddPhi, v, nq, out[6])
-        _mode_sum(wk.d3Phi, u, nq, out[3])
+    (0, 4, 7) and, with ``full`` (the full formulation), Phi'^T A, Phi'^T A', Phi''^T A (1, 5, 2). One pass
+    over each wheel's rows, all its sums at once (nine products by BLAS read the rows nine times: 2-3 times
+    as long)."""
+    W, N = wk.Phi.shape
+    A, dA, ddA = u[nq:nq + N], v[nq:nq + N], a[nq:nq + N]
+    for w in range(W):
+        p, dp, ddp, d3p = wk.Phi[w], wk.dPhi[w], wk.ddPhi[w], wk.d3Phi[w]
+        t0 = t1 = t2 = t3 = t4 = t5 = t6 = t7 = t8 = 0.0
+        if every:  # each combination of the flags a loop of its own (_shapes)
+            for n in range(N):
+                t0, t4, t7 = t0 + p[n] * A[n], t4 + p[n] * dA[n], t7 + p[n] * ddA[n]
+                t1, t5, t8 = t1 + dp[n] * A[n], t5 + dp[n] * dA[n], t8 + dp[n] * ddA[n]
+                t2, t6, t3 = t2 + ddp[n] * A[n], t6 + ddp[n] * dA[n], t3 + d3p[n] * A[n]
+            out[3, w], out[6, w], out[8, w] = t3, t6, t8
+        elif full:
+            for n in range(N):
+                t0, t4, t7 = t0 + p[n] * A[n], t4 + p[n] * dA[n], t7 + p[n] * ddA[n]
+                t1, t5, t2 = t1 + dp[n] * A[n], t5 + dp[n] * dA[n], t2 + ddp[n] * A[n]
+        else:
+            for n in range(N):
+                t0, t4, t7 = t0 + p[n] * A[n], t4 + p[n] * dA[n], t7 + p[n] * ddA[n]
+        out[0, w], out[4, w], out[7, w] = t0, t4, t7
+        if every or full:
+            out[1, w], out[5, w], out[2, w] = t1, t5, t2
 
 
 @numba.njit(cache=True, fastmath=_FAST)
