@@ -597,6 +597,7 @@ def directions(sc, coupling, params: list[Parameter]):
         for k in np.nonzero(d["table"])[0]:
             d["dT_minus"][k] = periodic_hermite(s, h, d["dT"][k, 0], d["dT"][k, 1], period)
     d["modal"] = np.any(d["dw2"] != 0, axis=1) | np.any(d["dD"] != 0, axis=1)
+    d["offset"] = np.any(d["dx0"] != 0, axis=1)
     d["nonzero"] = np.stack([np.any(d[key] != 0, axis=(1, 2)) for key in ("dM", "dC", "dK", "dKc", "dCc")], axis=1)
     return Directions(**d, moving=moving, shapes=moving or bool(np.any(d["shape"])),
                       slopes=moving or bool(np.any(d["rho"])))

@@ -66,15 +66,16 @@ class Directions(_Fields):
     coefficient rho (P,), the Hertz constant dG (P,); for the beam's residual the constants of the wheels'
     distances s = x_i - x_j (the wheels move together), sign(s) T'(|s|) (W, W) and dT(|s|) (P, W, W); ``vehicle``,
     ``modal`` and ``table`` flag the parameters whose vehicle matrices, modal frequencies or damping, or residual
-    table move, ``nonzero`` (P, 5) which of dM, dC, dK, dKc, dCc do; ``moving`` whether any moves the wheels,
-    ``shapes`` whether any changes the shapes at the wheels (then the products with the shapes' x-derivatives up
-    to the third are needed), ``slopes`` whether the residual's x-derivatives are (a moving wheel, the length).
+    table move, ``offset`` which move the wheels' reference positions (dx0), ``nonzero`` (P, 5) which of dM, dC,
+    dK, dKc, dCc do; ``moving`` whether any moves the wheels, ``shapes`` whether any changes the shapes at the
+    wheels (then the products with the shapes' x-derivatives up to the third are needed), ``slopes`` whether the
+    residual's x-derivatives are (a moving wheel, the length).
     A Numba structure reference (runtime.compiled._Fields): read its fields into locals before a loop."""
 
     fields = {**dict.fromkeys(("dM", "dC", "dK", "dKc", "dCc"), F3),
               **dict.fromkeys(("dm", "dk1", "dc1", "dPs", "dx0"), F2), "dV": F1, "shape": F2, "dw2": F2, "dD": F2,
               "dT": F3, "rho": F1, "dG": F1, "minus_slopes": F2, "dT_minus": F3, "vehicle": B1, "nonzero": B2,
-              "modal": B1, "table": B1, **dict.fromkeys(("moving", "shapes", "slopes"), types.boolean)}
+              "modal": B1, "table": B1, "offset": B1, **dict.fromkeys(("moving", "shapes", "slopes"), types.boolean)}
 
 
 class Probes(_Fields):
@@ -176,7 +177,7 @@ def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum
 @numba.njit(cache=True, fastmath=_FAST)
 def _moves(dirs, j):
     """Whether direction j moves the wheels or scales the residual's nodes (then R's slopes enter dR)."""
-    return dirs.dV[j] != 0.0 or dirs.rho[j] != 0.0 or np.any(dirs.dx0[j] != 0.0)
+    return dirs.dV[j] != 0.0 or dirs.rho[j] != 0.0 or dirs.offset[j]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -252,7 +253,7 @@ def _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A):
     if alpha != 0.0 or b != 0.0 or gamma != 0.0:
         for n in range(L_A.size):
             L_A[n] += alpha * loaded[0, n] + b * loaded[1, n] + gamma * loaded[2, n]
-    if np.any(dirs.dx0[j] != 0.0):
+    if dirs.offset[j]:
         L_A += np.dot(dirs.dx0[j] * P, wk.dPhi)
 
 
