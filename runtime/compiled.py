@@ -644,8 +644,8 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
 
     With one state's modal vectors (modal (3, 1, N): mu_A, cu_A; b_A (1, N)), c = Lambda^-1 b_A goes to modal[2]
     and the step's products at the wheels to ``at`` (_products), each summed in the loop that forms the row it
-    reads, so that no row is read again; modal (3, 0, N): the shapes only. On the beam, with ``kept`` KEPT_PHI,
-    the loop that forms the products writes Phi only, and forms Phi' = c k_n (C cos - S sin) from the step's rows
+    reads, so that no row is read again; modal (3, 0, N): the shapes only. With ``kept`` KEPT_PHI the loop that
+    forms the products writes Phi only; on the beam it forms Phi' = c k_n (C cos - S sin) from the step's rows
     k_n cos(k_n shift), k_n sin(k_n shift) and Phi''^T c as Phi^T (-k_n^2 c), c factored out of the sums: 11
     operations a mode, against 19 when the rows are written.
 
@@ -660,6 +660,7 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
     for w in range(W):
         x[w] = x0[w] + shift
     fused, none = modal.shape[1] == 1, trk.inv_lam[:0]
+    lean = fused and derivatives and kept == KEPT_PHI  # the derivatives' rows not written
     mu, cu, c = (modal[0, 0], modal[1, 0], modal[2, 0]) if fused else (none, none, none)
     if fused:
         for n in range(N):
@@ -677,7 +678,6 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
         for n in range(8, N):  # the angle n + 1 = (n - 7) + 8, eight modes apart: vectorised
             turn_c[n] = turn_c[n - 8] * c8 - turn_s[n - 8] * s8
             turn_s[n] = turn_s[n - 8] * c8 + turn_c[n - 8] * s8
-        lean = fused and derivatives and kept == KEPT_PHI
         if lean:
             kc, ks, c2 = wk.turns[2], wk.turns[3], wk.turns[4]
             for n in range(N):
@@ -763,7 +763,15 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
         a0, b0, a1, b1 = values[e], slopes[e], values[e + 1], slopes[e + 1]
         g10, g11 = h10 * h, h11 * h
         t0 = t1 = t2 = t3 = t4 = t5 = 0.0  # the four rows read once for the three shapes
-        if derivatives and fused:
+        if lean:
+            for n in range(N):
+                pv = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
+                dv = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
+                ddv = e00 * a0[n] + e10 * b0[n] + e01 * a1[n] + e11 * b1[n]
+                p[n] = pv
+                t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
+                t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
+        elif derivatives and fused:
             for n in range(N):
                 pv = h00 * a0[n] + g10 * b0[n] + h01 * a1[n] + g11 * b1[n]
                 dv = d00 * a0[n] + d10 * b0[n] + d01 * a1[n] + d11 * b1[n]
