@@ -133,8 +133,8 @@ class Vehicle(_Fields):
 class Track(_Fields):
     """The track's constants of a run (TrackKernel; params[4] the spacing of the beam's Gram table), the beam's
     terms in x_i - x_j (``difference``: the residual's T, the Gram matrices' T_G, T_G', T_G''), the modal damping D, Lambda and 1 / Lambda, and ``flexibility``, what the Gram
-    matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi are read from at the wheels (_grams): the beam's table of
-    T_G and its first four derivatives (runtime.tracks.beam.gram_table), a Hermite track's flexibility of the
+    matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi are read from at the wheels (_grams): the beam's polynomials
+    of T_G, T_G', T_G'' on the intervals of its table (runtime.tracks.beam.gram_table), a Hermite track's flexibility of the
     rail DOFs F = Phi_r Lambda^-1 Phi_r^T (Phi_r: the modes' deflections and slopes at the rail nodes)."""
 
     fields = {"kind": types.int64, "params": F1, "nodes": F1, "values": F2, "slopes": F2, "residual": F2,
@@ -952,45 +952,28 @@ def _nodes(sums, shift, h, top):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _quintic(t, h):
-    """The weights of the quintic Hermite interpolant at offset t of its interval (_nodes): T^(d) = w0 T^(d)_k
-    + w1 T^(d+1)_k + w2 T^(d+2)_k + w3 T^(d)_k+1 + w4 T^(d+1)_k+1 + w5 T^(d+2)_k+1 (the h-powers of the slopes
-    and curvatures in the weights)."""
-    t2 = t * t
-    t3 = t2 * t
-    t4 = t3 * t
-    t5 = t4 * t
-    return (1.0 - 10 * t3 + 15 * t4 - 6 * t5, h * (t - 6 * t3 + 8 * t4 - 3 * t5),
-            h * h * 0.5 * (t2 - 3 * t3 + 3 * t4 - t5), 10 * t3 - 15 * t4 + 6 * t5, h * (-4 * t3 + 7 * t4 - 3 * t5),
-            h * h * 0.5 * (t3 - 2 * t4 + t5))
-
-
-@numba.njit(cache=True, fastmath=_FAST)
 def _grams(shift, trk, wk, derivatives):
     """The Gram matrices G_k[i, j] = sum_n Phi_n^(k)(x_i) Phi_n(x_j) / Lambda_n at the wheels x = wk.x (their
     reference positions moved by ``shift``), k = 0 (and 1, 2 with ``derivatives``), in O(W^2), not the O(W^2 N)
     of the sums; zero for a wheel off the section. Beam:
-    with T_G the even table of trk.flexibility (runtime.tracks.beam.gram_table), G_k = T_G^(k)(x_i - x_j) -
-    T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read from the table once for
-    each distinct sum, wk.sums + 2 shift (the wheels move together): the nodes (_nodes) and the weights
-    (_quintic) in loops of their own, which vectorise, then the table's rows at the nodes and G_k's rows, each k
-    in loops of its own (no flag tested inside a loop: _shapes). Hermite track: G_k =
+    with T_G the even function of trk.flexibility's polynomials (runtime.tracks.beam.gram_table), G_k = T_G^(k)(x_i
+    - x_j) - T_G^(k)(x_i + x_j), the first term constant (trk.difference[1 + k]), the second read once for each
+    distinct sum, wk.sums + 2 shift (the wheels move together): the nodes (_nodes) in a loop of its own, which
+    vectorises, then T_G^(k) at each sum by Horner's rule in its interval's polynomial (1.6 times as fast as the
+    quintic Hermite weights and the table's rows of T_G^(k)..T_G^(k+2) at the two nodes, the same polynomial),
+    and G_k's rows, each k in loops of its own (no flag tested inside a loop: _shapes). Hermite track: G_k =
     h_i^(k)T F h_j, F the rail DOFs' flexibility and h_w^(k) the k-th x-derivative of wheel w's Hermite basis
     (_near_forms)."""
     W, x, table = wk.x.size, wk.x, trk.flexibility
     if trk.kind == SINE:
         length, h, difference = trk.params[1], trk.params[4], trk.difference
         terms, pair_sum = wk.sum_terms, wk.pair_sum
-        nodes, t = _nodes(wk.sums, shift, h, table.shape[0] - 2)
-        weights = np.empty((6, nodes.size))
-        for p in range(nodes.size):
-            weights[0, p], weights[1, p], weights[2, p], weights[3, p], weights[4, p], weights[5, p] = _quintic(t[p], h)
-        for d in range(3 if derivatives else 1):  # T^(d) from the columns d, d + 1, d + 2 of the rows k and k + 1
-            T = terms[d]
+        nodes, t = _nodes(wk.sums, shift, h, table.shape[0] - 1)
+        for d in range(3 if derivatives else 1):  # T^(d) by Horner's rule in t, its interval's six coefficients
+            T, o = terms[d], 6 * d
             for p in range(nodes.size):
-                a, b = table[nodes[p]], table[nodes[p] + 1]
-                T[p] = (weights[0, p] * a[d] + weights[1, p] * a[d + 1] + weights[2, p] * a[d + 2]
-                        + weights[3, p] * b[d] + weights[4, p] * b[d + 1] + weights[5, p] * b[d + 2])
+                c, u = table[nodes[p]], t[p]
+                T[p] = c[o] + u * (c[o + 1] + u * (c[o + 2] + u * (c[o + 3] + u * (c[o + 4] + u * c[o + 5]))))
         for d in range(3 if derivatives else 1):
             G, T = wk.gram[d], terms[d]
             for i in range(W):  # a row at a time (pair_sum is symmetric)

@@ -169,16 +169,18 @@ GRAM_SPACING = 0.1  # k_N h of gram_table: its quintic interpolation errs by (k 
 
 
 def gram_table(L: float, coefficients: np.ndarray) -> tuple[float, np.ndarray]:
-    """(h, table) of T(s) = sum_n c_n cos(k_n s), k_n = n pi / L, n = 1..N (``coefficients`` c_n), on the nodes
-    s_j = j h, 0 <= s_j <= 2L: table[j, d] = d^d T / ds^d (s_j), d = 0..4, summed by FFT. Read by quintic
-    Hermite interpolation of T^(d) from columns d..d+2 (runtime.compiled._grams), with k_N h <= GRAM_SPACING.
-    The compiled step's Gram matrices of the beam, sum_n Phi_n^(d)(x_i) Phi_n(x_j) / Lambda_n, are
-    T^(d)(x_i - x_j) - T^(d)(x_i + x_j) with c_n = 1 / (m L Lambda_n)."""
+    """(h, polynomials) of T(s) = sum_n c_n cos(k_n s), k_n = n pi / L, n = 1..N (``coefficients`` c_n), on the
+    intervals [s_j, s_j + h] of the nodes s_j = j h, 0 <= s_j <= 2L, k_N h <= GRAM_SPACING: T^(d)(s_j + t h) =
+    sum_m polynomials[j, 6 d + m] t^m for d = 0, 1, 2 and 0 <= t <= 1, the quintic Hermite interpolant of T^(d)
+    from T^(d), T^(d+1), T^(d+2) at the interval's two nodes (the derivatives up to the fourth summed by FFT at
+    the nodes), in the powers of t that runtime.compiled._grams evaluates by Horner's rule. The compiled step's
+    Gram matrices of the beam, sum_n Phi_n^(d)(x_i) Phi_n(x_j) / Lambda_n, are T^(d)(x_i - x_j) - T^(d)(x_i +
+    x_j) with c_n = 1 / (m L Lambda_n)."""
     import scipy.fft
 
     N = len(coefficients)
     M = scipy.fft.next_fast_len(int(math.ceil(2 * N * math.pi / GRAM_SPACING)))  # 2L k_N / (k_N h) intervals
-    k = np.arange(1, N + 1) * math.pi / L
+    h, k = 2 * L / M, np.arange(1, N + 1) * math.pi / L
     table = np.empty((M + 1, 5))
     for d in range(5):  # d^d/ds^d cos(k s) = k^d cos(k s + d pi / 2): the real or imaginary part of the sum
         a = np.zeros(M, dtype=complex)
@@ -186,7 +188,15 @@ def gram_table(L: float, coefficients: np.ndarray) -> tuple[float, np.ndarray]:
         z = np.fft.ifft(a) * M  # sum_n a_n exp(2 pi i n j / M), k_n s_j = 2 pi n j / M
         column = (z.real, -z.imag, -z.real, z.imag, z.real)[d]
         table[:M, d], table[M, d] = column, column[0]  # s = 2L is s = 0 again
-    return 2 * L / M, table
+    # the quintic Hermite basis in powers of t: value, slope (times h) and curvature (times h^2) at t = 0, then t = 1
+    basis = np.array([[1, 0, 0, -10, 15, -6], [0, 1, 0, -6, 8, -3], [0, 0, 0.5, -1.5, 1.5, -0.5],
+                      [0, 0, 0, 10, -15, 6], [0, 0, 0, -4, 7, -3], [0, 0, 0, 0.5, -1, 0.5]])
+    scale = np.array([1.0, h, h * h, 1.0, h, h * h])
+    polynomials = np.empty((M, 18))
+    for d in range(3):
+        ends = np.concatenate([table[:-1, d:d + 3], table[1:, d:d + 3]], axis=1) * scale  # (M, 6)
+        polynomials[:, 6 * d:6 * d + 6] = ends @ basis
+    return h, polynomials
 
 
 def periodic_hermite(s, h, values, slopes, period, derivative: bool = False) -> np.ndarray:
