@@ -144,7 +144,7 @@ class Track(_Fields):
 class Work(_Fields):
     """Per-step arrays: the reference positions x0 of the points (the wheels, or probes) and their positions x = x0
     + shift of the step, the shapes and their x-derivatives there wheel-major (W, N) (Phi[w, n] = Phi_n(x_w)), the
-    beam's sin(k_n x0_w) and cos(k_n x0_w) (W, N; empty for a Hermite track) and the rows cos(k_n shift),
+    beam's c sin(k_n x0_w) and c cos(k_n x0_w) (W, N; empty for a Hermite track) and the rows cos(k_n shift),
     sin(k_n shift), k_n cos(k_n shift), k_n sin(k_n shift) and a scratch row of a step (``turns``), R, the W x W
     system (factors in place, or T with Hertz contact) and its pivots, each
     point's element and Hermite basis (values, first and second x-derivatives), the Gram matrices G_k =
@@ -278,7 +278,7 @@ def work(track: Track, x0) -> Work:
     pair_sum, sums = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
     if track.kind == SINE:  # k_n = n pi / L
         phase = x0[:, None] * (np.arange(1, N + 1) * np.pi / track.params[1])
-        sines, cosines = np.sin(phase), np.cos(phase)
+        sines, cosines = track.params[0] * np.sin(phase), track.params[0] * np.cos(phase)  # times c
         i, j = np.triu_indices(W)  # the distinct sums x0_i + x0_j, and each pair's
         sums, index = np.unique(x0[i] + x0[j], return_inverse=True)
         pair_sum = np.zeros((W, W), dtype=np.int64)
@@ -635,19 +635,18 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
     """The shapes at the points x = x0 + shift (wk.x0; the positions into wk.x): Phi[w, n] = Phi_n(x_w), with
     ``derivatives`` Phi' and Phi'', with ``kept`` KEPT_THIRD the third x-derivative too; zero outside 0 <= x <=
     length. Each point's row is one contiguous loop over the modes (vectorised). Beam: c sin(k_n (x0_w + shift)) =
-    c (sin(k_n x0_w) cos(k_n shift) + cos(k_n x0_w) sin(k_n shift)), from the points' wk.sines and wk.cosines and
+    S cos(k_n shift) + C sin(k_n shift) with S = c sin(k_n x0_w) and C = c cos(k_n x0_w) (wk.sines, wk.cosines) and
     the step's rows cos(k_n shift), sin(k_n shift) (wk.turns, by angle sums over n, eight modes apart so that the
-    recurrence vectorises). Hermite track: each
-    point's element (-1 outside) and its basis (values on w_e, theta_e, w_e+1, theta_e+1, then their first and
-    second x-derivatives) go to ``wk.element`` and ``wk.basis``, and the shapes are those combinations of the rail
-    nodes' mode values and slopes.
+    recurrence vectorises), Phi' = C k_n cos(k_n shift) - S k_n sin(k_n shift) from the step's rows of those
+    products, Phi'' = -k_n^2 Phi. Hermite track: each point's element (-1 outside) and its basis (values on w_e,
+    theta_e, w_e+1, theta_e+1, then their first and second x-derivatives) go to ``wk.element`` and ``wk.basis``,
+    and the shapes are those combinations of the rail nodes' mode values and slopes.
 
     With one state's modal vectors (modal (3, 1, N): mu_A, cu_A; b_A (1, N)), c = Lambda^-1 b_A goes to modal[2]
     and the step's products at the wheels to ``at`` (_products), each summed in the loop that forms the row it
     reads, so that no row is read again; modal (3, 0, N): the shapes only. With ``kept`` KEPT_PHI the loop that
-    forms the products writes Phi only; on the beam it forms Phi' = c k_n (C cos - S sin) from the step's rows
-    k_n cos(k_n shift), k_n sin(k_n shift) and Phi''^T c as Phi^T (-k_n^2 c), c factored out of the sums: 11
-    operations a mode, against 19 when the rows are written.
+    forms the products writes Phi only; on the beam Phi''^T c is then Phi^T (-k_n^2 c): 11 operations a mode,
+    against 19 when the rows are written and k_n formed in the loop.
 
     Each combination of the flags has a loop of its own, free of branches: a flag tested inside a loop over the
     modes, even one the loop never changes, kept LLVM from vectorising it (twice the time of the loop)."""
@@ -666,7 +665,7 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
         for n in range(N):
             c[n] = trk.inv_lam[n] * b_A[0, n]
     if trk.kind == SINE:
-        amp, sines, cosines, turn_c, turn_s = trk.params[0], wk.sines, wk.cosines, wk.turns[0], wk.turns[1]
+        sines, cosines, turn_c, turn_s = wk.sines, wk.cosines, wk.turns[0], wk.turns[1]
         wave = np.pi / length  # k_n = n wave
         step = wave * shift
         c1, s1 = np.cos(step), np.sin(step)
@@ -678,51 +677,55 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
         for n in range(8, N):  # the angle n + 1 = (n - 7) + 8, eight modes apart: vectorised
             turn_c[n] = turn_c[n - 8] * c8 - turn_s[n - 8] * s8
             turn_s[n] = turn_s[n - 8] * c8 + turn_c[n - 8] * s8
-        if lean:
-            kc, ks, c2 = wk.turns[2], wk.turns[3], wk.turns[4]
+        kc, ks, kk = wk.turns[2], wk.turns[3], wk.turns[4]  # k_n cos(k_n shift), k_n sin(k_n shift), -k_n^2 (c)
+        if derivatives:
             for n in range(N):
                 k = (n + 1) * wave
-                kc[n], ks[n], c2[n] = k * turn_c[n], k * turn_s[n], -k * k * c[n]
+                kc[n], ks[n], kk[n] = k * turn_c[n], k * turn_s[n], -k * k
+            if lean:
+                for n in range(N):
+                    kk[n] *= c[n]
         for w in range(W):
-            a = amp if 0.0 <= x[w] <= length else 0.0
             S, C, p, dp, ddp = sines[w], cosines[w], Phi[w], dPhi[w], ddPhi[w]
+            if not 0.0 <= x[w] <= length:  # off the section: zero
+                for n in range(N):
+                    p[n], dp[n], ddp[n] = 0.0, 0.0, 0.0
+                for r in range(6 if fused else 0):
+                    at[r, 0, w] = 0.0
+                continue
             t0 = t1 = t2 = t3 = t4 = t5 = 0.0
             if lean:
                 for n in range(N):
                     pv, dv = S[n] * turn_c[n] + C[n] * turn_s[n], C[n] * kc[n] - S[n] * ks[n]
-                    p[n] = a * pv
-                    t0, t1, t3, t5 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n], t5 + pv * c2[n]
+                    p[n] = pv
+                    t0, t1, t3, t5 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n], t5 + pv * kk[n]
                     t2, t4 = t2 + dv * cu[n], t4 + dv * c[n]
-                t0, t1, t2, t3, t4, t5 = a * t0, a * t1, a * t2, a * t3, a * t4, a * t5
             elif derivatives and fused:
                 for n in range(N):
-                    k = (n + 1) * wave
-                    pv, dv = a * (S[n] * turn_c[n] + C[n] * turn_s[n]), a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
-                    ddv = -k * k * pv
+                    pv, dv = S[n] * turn_c[n] + C[n] * turn_s[n], C[n] * kc[n] - S[n] * ks[n]
+                    ddv = kk[n] * pv
                     p[n], dp[n], ddp[n] = pv, dv, ddv
                     t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
                     t2, t4, t5 = t2 + dv * cu[n], t4 + dv * c[n], t5 + ddv * c[n]
             elif derivatives:
                 for n in range(N):
-                    k = (n + 1) * wave
-                    pv, dv = a * (S[n] * turn_c[n] + C[n] * turn_s[n]), a * k * (C[n] * turn_c[n] - S[n] * turn_s[n])
-                    p[n], dp[n], ddp[n] = pv, dv, -k * k * pv
+                    pv = S[n] * turn_c[n] + C[n] * turn_s[n]
+                    p[n], dp[n], ddp[n] = pv, C[n] * kc[n] - S[n] * ks[n], kk[n] * pv
             elif fused:
                 for n in range(N):
-                    pv = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
+                    pv = S[n] * turn_c[n] + C[n] * turn_s[n]
                     p[n] = pv
                     t0, t1, t3 = t0 + pv * mu[n], t1 + pv * cu[n], t3 + pv * c[n]
             else:
                 for n in range(N):
-                    p[n] = a * (S[n] * turn_c[n] + C[n] * turn_s[n])
+                    p[n] = S[n] * turn_c[n] + C[n] * turn_s[n]
             if fused:
                 at[0, 0, w], at[1, 0, w], at[2, 0, w], at[3, 0, w], at[4, 0, w], at[5, 0, w] = t0, t1, t2, t3, t4, t5
         if third:  # a pass of its own: in the loop over the wheels, even untaken, it took 1.5 x the time of the rest
             for w in range(W):
                 dp, d3p = dPhi[w], d3Phi[w]
                 for n in range(N):
-                    k = (n + 1) * wave
-                    d3p[n] = -k * k * dp[n]
+                    d3p[n] = kk[n] * dp[n]
         return
     nodes, values, slopes = trk.nodes, trk.values, trk.slopes
     for w in range(W):
