@@ -86,19 +86,22 @@ def prepared(stepper_class, sc):
 def step_count(coupling) -> dict:
     """The work of one default step on the beam (full formulation, static correction) by term, counted from
     runtime/compiled.py's loops: flops (a multiply-add is 2) and the bytes moved over the (W, N) arrays of the
-    shapes (each pass reads or writes N W doubles); the vehicle terms by its blocks (car k: n_k DOFs, w_k wheels)."""
+    shapes (each pass reads or writes N W doubles); the beam's tables read once for each distinct sum of the
+    wheels' positions (S of them); the vehicle terms by its blocks (car k: n_k DOFs, w_k wheels)."""
     N, W = coupling.N, coupling.W
     dofs, wheels = np.diff(compiled_offsets(coupling.train.dofs)), np.diff(compiled_offsets(coupling.train.wheels))
-    pairs = W * (W + 1) // 2
+    i, j = np.triu_indices(W)
+    sums = np.unique(coupling.train.x0[i] + coupling.train.x0[j]).size
     n2, nw, w2 = int((dofs**2).sum()), int((dofs * wheels).sum()), int((wheels**2).sum())
-    flops = {"shapes Phi, Phi', Phi'' (angle sums)": 12 * N * W + 6 * N,
-             "residual R (table, W(W+1)/2 pairs)": 25 * pairs, "Gram matrices G0, G1, G2 (table)": 56 * pairs,
+    flops = {"shapes Phi, Phi' (angle sums; the step's rows of k_n cos, k_n sin, -k_n^2)": 6 * N * W + 12 * N,
+             f"residual R (cubic Hermite at the {sums} distinct sums)": 20 * sums + W * W,
+             f"Gram matrices G0, G1, G2 (Horner at the {sums} distinct sums)": 33 * sums + 3 * W * W,
              "W x W system (X G0, X2 G1, Xd R by blocks, one pass)": 2 * 3 * w2 * W + 2 * W * W,
              "LU of the W x W system (whole rows)": W * W * (W - 1),
-             "products with the shapes (7 of N W, 6 in the shapes' loops), Lambda^-1 Phi P": 7 * 2 * N * W + 2 * N,
+             "products with the shapes (6 in the shapes' loops), Lambda^-1 Phi P": 7 * 2 * N * W + 2 * N,
              "LU solve, G0^T P, G1^T P": 6 * W * W,
              "vehicle blocks (M, C, S^-1; Cc, Gq, Z..; X..), Newmark": 2 * (3 * n2 + 6 * nw + 3 * w2) + 10 * (coupling.nq + N)}
-    passes = {"sines and cosines of the wheels read": 2, "shapes written": 3, "Phi read for Lambda^-1 Phi P": 1}
+    passes = {"sines and cosines of the wheels read": 2, "Phi written": 1, "Phi read for Lambda^-1 Phi P": 1}
     return {"flops": flops, "bytes": 8 * N * W * sum(passes.values()), "passes": passes}
 
 
