@@ -132,10 +132,11 @@ class Vehicle(_Fields):
 
 class Track(_Fields):
     """The track's constants of a run (TrackKernel; params[4] the spacing of the beam's Gram table), the beam's
-    terms in x_i - x_j (``difference``: the residual's T, the Gram matrices' T_G, T_G', T_G''), the modal damping D, Lambda and 1 / Lambda, and ``flexibility``, what the Gram
-    matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi are read from at the wheels (_grams): the beam's polynomials
-    of T_G, T_G', T_G'' on the intervals of its table (runtime.tracks.beam.gram_table), a Hermite track's flexibility of the
-    rail DOFs F = Phi_r Lambda^-1 Phi_r^T (Phi_r: the modes' deflections and slopes at the rail nodes)."""
+    terms in x_i - x_j (``difference``: the residual's T, the Gram matrices' T_G, T_G', T_G''), the modal damping
+    D, Lambda and 1 / Lambda, and ``flexibility``, what the Gram matrices G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi are
+    read from at the wheels (_grams): the beam's polynomials of T_G, T_G', T_G'' on the intervals of its table
+    (runtime.tracks.beam.gram_table), a Hermite track's flexibility of the rail DOFs F = Phi_r Lambda^-1 Phi_r^T
+    (Phi_r: the modes' deflections and slopes at the rail nodes)."""
 
     fields = {"kind": types.int64, "params": F1, "nodes": F1, "values": F2, "slopes": F2, "residual": F2,
               "difference": F3, "D": F1, "Lam": F1, "inv_lam": F1, "flexibility": F2}
@@ -370,7 +371,8 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
         _advance_hertz.compile((F1, F2, F1, F1, F1, count) + structs + (F1, F1, I1) + (F2,) * 6 + (I1,))
         return None
     vehicle, track, step = structs[:3]
-    with alongside(lambda: _operator.compile((types.float64,) + structs + (types.literal(KEPT_PHI), F3, F2, F3))) as wait:
+    operator_types = (types.float64,) + structs + (types.literal(KEPT_PHI), F3, F2, F3)
+    with alongside(lambda: _operator.compile(operator_types)) as wait:
         _predict.compile((step, track) + (F2,) * 3 + (count, F3, F2))
         _rhs.compile((vehicle, step) + (F2,) * 3 + (count, F3, F2, F2))
         _solve.compile(structs + (F3,) + (F2,) * 8)
@@ -645,8 +647,8 @@ def _shapes(shift, trk, derivatives, kept, wk, modal, b_A, at):
     With one state's modal vectors (modal (3, 1, N): mu_A, cu_A; b_A (1, N)), c = Lambda^-1 b_A goes to modal[2]
     and the step's products at the wheels to ``at`` (_products), each summed in the loop that forms the row it
     reads, so that no row is read again; modal (3, 0, N): the shapes only. With ``kept`` KEPT_PHI the loop that
-    forms the products writes Phi only; on the beam Phi''^T c is then Phi^T (-k_n^2 c): 11 operations a mode,
-    against 19 when the rows are written and k_n formed in the loop.
+    forms the products writes Phi only, and on the beam forms Phi''^T c as Phi^T (-k_n^2 c): 4.5 against 6.5-7.5 us
+    a step on the reference train for the loop that writes the three rows.
 
     Each combination of the flags has a loop of its own, free of branches: a flag tested inside a loop over the
     modes, even one the loop never changes, kept LLVM from vectorising it (twice the time of the loop)."""

@@ -42,12 +42,12 @@ import numpy as np
 from numba.core import types
 from numba.experimental import structref
 
-from runtime.compiled import (_FAST, AS_IS, KEPT_DERIVATIVES, KEPT_PHI, KEPT_THIRD, B1, B2, F1, F2, F3, I1, SINE, TRANSPOSED, _Fields, _FieldsType,
-                              _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _finish_hertz, _lu_factor,
-                              _lu_solve, _lu_solve_transposed, _near_forms, _newmark_update, _nodes, _operator,
-                              _operator_hertz, _predict, _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot,
-                              _solve, _solve_T, _step, _step_hertz, _times, _times_T, _wheels, hermite_table,
-                              hermite_weights, shapes_only)
+from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, KEPT_DERIVATIVES, KEPT_PHI, KEPT_THIRD, SINE,
+                              TRANSPOSED, _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _Fields,
+                              _FieldsType, _finish_hertz, _lu_factor, _lu_solve, _lu_solve_transposed, _near_forms,
+                              _newmark_update, _nodes, _operator, _operator_hertz, _predict, _products, _rhs, _rhs_T,
+                              _rhs_hertz, _rows_dot, _solve, _solve_T, _step, _step_hertz, _times, _times_T, _wheels,
+                              hermite_table, hermite_weights, shapes_only)
 
 @structref.register
 class _DirectionsType(_FieldsType):
