@@ -45,6 +45,7 @@ of a segment, not of the run). ``mode="auto"`` takes the one with fewer directio
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import re
 import warnings
@@ -606,24 +607,32 @@ def directions(sc, coupling, params: list[Parameter]):
 def _vehicle_jacobians(sc, k: int) -> dict[str, np.ndarray]:
     """The derivatives of car k's matrices and wheel vectors in its parameters, (rows, cols, parameters)
     or (W, parameters), from its generated CasADi module at its parameter values."""
-    import casadi as ca
-
     from runtime.vehicles import load
 
-    mod = load(sc.vehicles[k], sc.base_dir, backend="casadi")
+    jacobians, shapes = _jacobian_function(load(sc.vehicles[k], sc.base_dir, backend="casadi"))
+    values = jacobians(sc.parameters[k])
+    out = {}
+    for (key, (rows, cols)), J in zip(shapes.items(), values if isinstance(values, (list, tuple)) else [values]):
+        J = np.asarray(J.full())
+        out[key] = J.reshape(cols, rows, -1).transpose(1, 0, 2) if cols > 1 else J  # vec is column-major
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _jacobian_function(mod):
+    """A generated CasADi vehicle module's Jacobians of its matrices and wheel vectors in its parameters, as one
+    CasADi function of the parameters, and each one's (rows, cols): built once a module and process (a
+    gradient's set-up, several milliseconds a vehicle)."""
+    import casadi as ca
+
     p = ca.SX.sym("p", len(mod.PARAMETERS))
     names = {"dM": mod.mass_matrix, "dC": mod.damping_matrix, "dK": mod.stiffness_matrix,
              "dKc": mod.wheel_stiffness_coupling, "dCc": mod.wheel_damping_coupling, "dx0": mod.wheel_offsets,
              "dm": mod.wheel_masses, "dk1": mod.wheel_primary_stiffness, "dc1": mod.wheel_primary_damping,
              "dPs": mod.static_wheel_loads}
     exprs = {key: fn(p) for key, fn in names.items()}
-    values = ca.Function("jacobians", [p], [ca.jacobian(ca.vec(e), p) for e in exprs.values()])(sc.parameters[k])
-    out = {}
-    for (key, e), J in zip(exprs.items(), values if isinstance(values, (list, tuple)) else [values]):
-        J = np.asarray(ca.DM(J).full())
-        rows, cols = e.shape
-        out[key] = J.reshape(cols, rows, -1).transpose(1, 0, 2) if cols > 1 else J  # vec is column-major
-    return out
+    jacobians = ca.Function("jacobians", [p], [ca.jacobian(ca.vec(e), p) for e in exprs.values()])
+    return jacobians, {key: e.shape for key, e in exprs.items()}
 
 
 def _track_direction(sc, coupling, key: str, value: float, d: dict, j: int) -> None:

@@ -147,9 +147,11 @@ def residual_table(L, EI, k, N: int):
         for j in range(-reach, reach + 2):
             d = s - 2 * L * j
             distance = np.where(np.real(d) >= 0, d, -d)  # |d|, analytic in a complex step
+            near = np.real(beta * distance) < 50  # beyond, the image is below e^-50 of its peak
+            d, distance = d[near], distance[near]
             decay = np.exp(-beta * distance)
-            values = values + beta / (2 * k) * decay * (np.cos(beta * d) + np.sin(beta * distance))
-            slopes = slopes - beta**2 / k * decay * np.sin(beta * d)
+            values[near] += beta / (2 * k) * decay * (np.cos(beta * d) + np.sin(beta * distance))
+            slopes[near] -= beta**2 / k * decay * np.sin(beta * d)
         return s[1], values, slopes
     theta = 2 * math.pi * np.arange(M + 1) / M
     bernoulli = math.pi**4 / 90 - math.pi**2 * theta**2 / 12 + math.pi * theta**3 / 12 - theta**4 / 48
