@@ -255,8 +255,10 @@ def run_constants(coupling, newmark, stepper: StructuredStepper) -> tuple[Vehicl
             difference[0] = periodic_hermite(distance, kernel.params[2], *kernel.residual, kernel.params[3])
         coefficients = kernel.params[0] ** 2 / (2 * stepper.Lam)  # sin a sin b = (cos(a - b) - cos(a + b)) / 2
         k = np.arange(1, stepper.Lam.size + 1) * np.pi / kernel.params[1]
-        for d in range(3):  # d^d/ds^d cos(k s) = k^d cos(k s + d pi / 2)
-            difference[1 + d] = np.cos(distance[..., None] * k + d * np.pi / 2) @ (coefficients * k**d)
+        phase = distance[..., None] * k  # d/ds cos(k s) = -k sin(k s), d^2/ds^2 = -k^2 cos(k s)
+        cosines, sines = np.cos(phase), np.sin(phase)
+        difference[1], difference[2] = cosines @ coefficients, -(sines @ (coefficients * k))
+        difference[3] = -(cosines @ (coefficients * k**2))
         spacing, flexibility = gram_table(kernel.params[1], coefficients)
     else:
         rail = np.empty((2 * kernel.nodes.size, stepper.Lam.size))  # rows w_0, theta_0, w_1, ...
