@@ -644,6 +644,53 @@ def _lu_solve_transposed(A, pivots, b):
     return b
 
 
+@numba.njit(cache=True, fastmath=_FAST)
+def _lu_solve_rows_transposed(A, pivots, X):
+    """Each row x of X (B, n) overwritten by A^-T x (_lu_solve_transposed for B right-hand sides at once, the
+    inner loops over them, two of a row's terms a pass as in _lu_solve_rows)."""
+    n, B = A.shape[0], X.shape[0]
+    if B == 1:
+        _lu_solve_transposed(A, pivots, X[0])
+        return
+    Y = np.empty((n, B))
+    for b in range(B):
+        for k in range(n):
+            Y[k, b] = X[b, k]
+    for i in range(n):  # U^T
+        y, j = Y[i], 0
+        while j + 1 < i:
+            f, g, y0, y1 = A[j, i], A[j + 1, i], Y[j], Y[j + 1]
+            for b in range(B):
+                y[b] -= f * y0[b] + g * y1[b]
+            j += 2
+        if j < i:
+            f, y0 = A[j, i], Y[j]
+            for b in range(B):
+                y[b] -= f * y0[b]
+        inv = 1.0 / A[i, i]
+        for b in range(B):
+            y[b] *= inv
+    for i in range(n - 1, -1, -1):  # L^T
+        y, j = Y[i], i + 1
+        while j + 1 < n:
+            f, g, y0, y1 = A[j, i], A[j + 1, i], Y[j], Y[j + 1]
+            for b in range(B):
+                y[b] -= f * y0[b] + g * y1[b]
+            j += 2
+        if j < n:
+            f, y0 = A[j, i], Y[j]
+            for b in range(B):
+                y[b] -= f * y0[b]
+    for k in range(n - 1, -1, -1):
+        p = pivots[k]
+        if p != k:
+            for b in range(B):
+                Y[k, b], Y[p, b] = Y[p, b], Y[k, b]
+    for b in range(B):
+        for k in range(n):
+            X[b, k] = Y[k, b]
+
+
 # --- the track at the wheels -------------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -1233,8 +1280,8 @@ def _solve_T(veh, trk, s, wk, q_bar, A_bar, d_bar, f_bar, w_bar, bA_bar, bd_bar)
             for j in range(W):
                 at_bar[k, j] -= force_bar[k, j]
     else:  # M_z P = P_k - (X Phi^T c + X2 Phi'^T c + V^2 m Phi''^T c + Xd b_d)
+        _lu_solve_rows_transposed(wk.system, wk.pivots, force_bar)
         for k in range(K):
-            _lu_solve_transposed(wk.system, wk.pivots, force_bar[k])
             for j in range(W):
                 w_bar[k, j] = force_bar[k, j]  # P_k_bar
         _rows_dot(veh.X, force_bar, wheels, wheels, TRANSPOSED, at_bar, -1.0, 1.0)

@@ -172,6 +172,25 @@ def test_structured_step_equals_the_dense_baseline(formulation, correction):
         assert np.abs(structured[name].values - dense[name].values).max() < (1e-9 if correction else 1e-10) * scale
 
 
+@pytest.mark.parametrize("rows", [1, 2, 5])
+def test_the_lu_solves_of_several_right_hand_sides_solve_the_system_and_its_transpose(rows):
+    """The compiled step's LU (partial pivoting) and its solves for rows of right-hand sides, A x = b and
+    A^T x = b, on a matrix that needs its rows swapped (the step's own W x W systems seldom do), against the
+    residual of the system itself."""
+    from runtime.compiled import _lu_factor, _lu_solve_rows, _lu_solve_rows_transposed
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(32, 32))
+    factors, pivots = A.copy(), np.zeros(32, dtype=np.int64)
+    _lu_factor(factors, pivots)
+    assert np.count_nonzero(pivots != np.arange(32)) > 10
+    b = rng.normal(size=(rows, 32))
+    for solve, matrix in ((_lu_solve_rows, A), (_lu_solve_rows_transposed, A.T)):
+        x = b.copy()
+        solve(factors, pivots, x)
+        assert np.abs(x @ matrix.T - b).max() <= 1e-12 * np.abs(b).max() * np.linalg.cond(A)
+
+
 def test_vehicles_are_placed_nose_to_tail_by_length_and_front():
     """Wheel w of vehicle k starts at start - (lengths of the vehicles ahead) - FRONT_k + offset_w, with the
     lengths, fronts and offsets read from the topology files here (not from the generated modules)."""
