@@ -647,7 +647,9 @@ def _lu_solve_transposed(A, pivots, b):
 @numba.njit(cache=True, fastmath=_FAST)
 def _lu_solve_rows_transposed(A, pivots, X):
     """Each row x of X (B, n) overwritten by A^-T x (_lu_solve_transposed for B right-hand sides at once, the
-    inner loops over them, two of a row's terms a pass as in _lu_solve_rows)."""
+    inner loops over them, two of a row's terms a pass as in _lu_solve_rows). Its four substitution loops and
+    _lu_solve_rows' are written out: one helper for them all, inlined or not, took 1.4-2 times as long (the
+    loops over B no longer vectorised as well)."""
     n, B = A.shape[0], X.shape[0]
     if B == 1:
         _lu_solve_transposed(A, pivots, X[0])
