@@ -145,33 +145,51 @@ def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, dR):
-    """dR[i, k] of direction j (symmetric): the wheels moved by dx and the beam's table by its tangent (read once
-    for each distinct sum x_i + x_k, at the nodes and weights of _residual_slopes)."""
+def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, P, out):
+    """out = dR P of direction j, dR (symmetric) the change of R as the wheels move by dx and the beam's table
+    by its tangent (read once for each distinct sum x_i + x_k, at the nodes and weights of _residual_slopes), by
+    rows without forming dR. Beam, with a_i = dx_i + rho x_i and both wheels on the section,
+
+        dR[i, k] = (a_i - a_k) T'_-[i, k] - (a_i + a_k) T'_+[i, k] + dT(x_i - x_k) - dT(x_i + x_k)
+
+    (T'_-, T'_+ the shared slopes, zero off the section); Hermite track, dR[i, k] = dx_i S[i, k] + dx_k S[k, i]."""
     W, length = x.size, trk.params[1]
-    rho, table, values, slopes, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT[j, 0], dirs.dT[j, 1], dirs.dT_minus[j]
     if trk.kind == SINE:
+        rho, table, values, slopes, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT[j, 0], dirs.dT[j, 1], dirs.dT_minus[j]
         tangent = np.zeros(sum_k.size)  # the table's tangent at the distinct sums
         if table:
             for p in range(sum_k.size):
                 n, w = sum_k[p], sum_w[p]
                 tangent[p] = w[0] * values[n] + w[1] * slopes[n] + w[2] * values[n + 1] + w[3] * slopes[n + 1]
+        on_P, moved_P = np.empty(W), np.empty(W)  # P and a P of the wheels on the section, zero off it
+        for k in range(W):
+            on_P[k] = P[k] if 0.0 <= x[k] <= length else 0.0
+            moved_P[k] = (dx[k] + rho * x[k]) * on_P[k]
         for i in range(W):
-            on_i, index, row = 0.0 <= x[i] <= length, wk.pair_sum[i], dR[i]
+            if not 0.0 <= x[i] <= length:
+                out[i] = 0.0
+                continue
+            minus, plus = slopes_minus[i], slopes_plus[i]
+            difference, total = 0.0, 0.0  # sum (T'_- - T'_+) P, sum (T'_- + T'_+) a P
             for k in range(W):
-                value = 0.0
-                if on_i and 0.0 <= x[k] <= length:
-                    value = ((dx[i] - dx[k] + rho * (x[i] - x[k])) * slopes_minus[i, k]
-                             - (dx[i] + dx[k] + rho * (x[i] + x[k])) * slopes_plus[i, k] - tangent[index[k]])
-                    if table:
-                        value += dT_minus[i, k]
-                row[k] = value
+                difference += (minus[k] - plus[k]) * on_P[k]
+                total += (minus[k] + plus[k]) * moved_P[k]
+            value = (dx[i] + rho * x[i]) * difference - total
+            if table:
+                index, near = wk.pair_sum[i], dT_minus[i]
+                for k in range(W):
+                    value += (near[k] - tangent[index[k]]) * on_P[k]
+            out[i] = value
         return
+    moved_P = np.empty(W)
+    for k in range(W):
+        moved_P[k] = dx[k] * P[k]
     for i in range(W):
-        for k in range(i, W):
-            value = dx[i] * slopes_plus[i, k] + dx[k] * slopes_plus[k, i]
-            dR[i, k] = value
-            dR[k, i] = value
+        row, across = 0.0, 0.0
+        for k in range(W):
+            row += slopes_plus[i, k] * P[k]
+            across += slopes_plus[k, i] * moved_P[k]
+        out[i] = dx[i] * row + across
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -283,17 +301,16 @@ def _vehicle_load(veh, dirs, j, q, vq, aq, z, zd, zdd, L_q, L_w):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, r3, prod, loaded, slopes_plus,
-            slopes_minus, sum_k, sum_w, L_q, L_w, L_A, L_d, dR):
+            slopes_minus, sum_k, sum_w, L_q, L_w, L_A, L_d):
     """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
-    in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP. dR is filled when the residual moves."""
+    in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP."""
     N, W = trk.Lam.size, x.size
     V, e, dV = s.V, s.e, dirs.dV[j]
     alpha, beta, gamma = dirs.shape[j, 0], dirs.shape[j, 1], dirs.shape[j, 2]
     dx0 = dirs.dx0[j]
-    moves = _moves(dirs, j)
     L_q[:] = 0.0
     L_w[:] = 0.0
-    if moves or alpha != 0.0 or beta != 0.0 or gamma != 0.0:  # the wheels' kinematics move
+    if dV != 0.0 or dirs.offset[j] or alpha != 0.0 or beta != 0.0 or gamma != 0.0:  # the wheels' kinematics move
         c0, c1, c2 = alpha, alpha + beta, alpha + 2 * beta
         dz, dzd = np.empty(W), np.empty(W)
         k1, cw, m = veh.k1, veh.c1, veh.m
@@ -324,9 +341,8 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
             L_A[n] = -(dD[n] * v[nq + n] + dw2[n] * u[nq + n])
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     L_d[:] = 0.0
-    if s.correction and (moves or dirs.table[j]):
-        _residual_derivative(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, dR)
-        np.dot(dR, P, L_d)
+    if s.correction and (_moves(dirs, j) or dirs.table[j]):
+        _residual_load(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, P, L_d)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -393,14 +409,14 @@ def _wheels_T(veh, s, wk, nq, P_bar, lam):
 def _shared_by_directions(x, shift, trk, s, wk, dirs, P, slopes_plus, slopes_minus):
     """What the pseudo-loads of every direction share at a state, its wheels at x = x0 + shift: the residual's
     slopes at the wheels with the nodes and Hermite weights of the distinct sums x_i + x_j (sum_k, sum_w;
-    _residual_slopes, when a direction needs them), a W x W scratch dR and the loaded modes (_loaded_modes)."""
-    N, W = trk.Lam.size, x.size
+    _residual_slopes, when a direction needs them) and the loaded modes (_loaded_modes)."""
+    N = trk.Lam.size
     sum_k, sum_w = np.zeros(wk.sums.size, dtype=np.int64), np.empty((wk.sums.size, 8))
     if s.correction and (dirs.slopes or np.any(dirs.table)):
         _residual_slopes(x, shift, trk, wk, dirs, slopes_plus, slopes_minus, sum_k, sum_w)
     loaded = np.zeros((3, N))
     _loaded_modes(x, wk, P, dirs.shapes, loaded)
-    return sum_k, sum_w, np.empty((W, W)), loaded
+    return sum_k, sum_w, loaded
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -413,11 +429,11 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
     x = veh.x0 + s.V * t
     _at_wheels(wk, u, v, a, nq, s.e != 0.0, dirs.shapes, prod)
     _wheels(veh, s, u, v, nq, prod, r, dr, ddr, veh.Ps, z, zd, zdd, P)
-    sum_k, sum_w, dR, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, loaded, slopes_plus,
-                slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:], dR)
+                slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:])
     _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
@@ -710,7 +726,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
-                  slopes_minus, sum_k, sum_w, L_q, L_z, L_A, L_d, p_G, dR):
+                  slopes_minus, sum_k, sum_w, L_q, L_z, L_A, L_d, p_G):
     """The pseudo-load -dR/dp of direction j with Hertz contact at the state (u, v, a) of time t, R the rows
     of runtime.coupling's Hertz system: with P = 2 (delta/G)^(3/2) and delta_s = G (P_s/2)^(2/3),
 
@@ -738,8 +754,10 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
             L_A[m] = -(dD[m] * v[nq + m] + dw2[m] * u[nq + m])
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     if s.correction and (_moves(dirs, j) or dirs.table[j]):
-        _residual_derivative(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, dR)
-        L_d -= np.dot(dR, P)
+        dR_P = np.empty(W)
+        _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, P, dR_P)
+        for w in range(W):
+            L_d[w] -= dR_P[w]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -759,11 +777,11 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
     prod[0] = np.dot(wk.Phi, A)
     if dirs.shapes:
         prod[1] = np.dot(wk.dPhi, A)
-    sum_k, sum_w, dR, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
-                      slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:], dR)
+                      slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:])
     _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
