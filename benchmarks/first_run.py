@@ -1,7 +1,7 @@
 """A newcomer's first result: a fresh virtual environment with vtsgen installed from this checkout (not
 editable, so that Numba's cache starts empty beside the installed modules), an empty vtsgen cache, and the
 README's main job timed from the command to its results; then the same command again (caches warm), and the
-compilation as the first run recorded it (runtime/compiling.py). With ``--repeat K`` the pair runs K times, the
+compilation as the first run recorded it (runtime/step/compiling.py). With ``--repeat K`` the pair runs K times, the
 caches emptied before each first run (Numba's builds beside the installed modules and the vtsgen cache: as after
 a fresh install), and the median and the range are printed, since one run on a shared machine says little.
 Usage:
@@ -41,7 +41,7 @@ def measure(repeat: int = 1) -> dict:
         env = {"PATH": f"{folder / 'venv' / 'bin'}:/usr/bin:/bin", "HOME": str(folder), "VTSGEN_CACHE": str(folder / "cache")}
         result = {"install": install, "first": [], "again": [], "first_table": [], "again_table": [], "compile": []}
         for k in range(repeat):
-            for build in (installed / "__pycache__").glob("*.nb[ic]"):  # as after a fresh install
+            for build in installed.rglob("__pycache__/*.nb[ic]"):  # as after a fresh install
                 build.unlink()
             shutil.rmtree(folder / "cache", ignore_errors=True)
             for run in ("first", "again"):

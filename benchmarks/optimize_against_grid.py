@@ -6,7 +6,7 @@ that is active.
 The constraint: the optimum without it is found first; the coach's wheel whose p-norm it raises most from the
 start (the wheel that the objective's optimum trades away) is bounded half-way between its start and that
 optimum, so that the start is feasible and the constraint binds. Every design is assessed over the start's
-window (runtime.design.scenario_at). The grid: 15 x 15 points of the box (each a sensitivity run's values, the same numbers the optimiser
+window (runtime.studies.design.scenario_at). The grid: 15 x 15 points of the box (each a sensitivity run's values, the same numbers the optimiser
 sees), its best feasible point. Checked: the optimum within one grid cell of that point, and the constraint
 met at the optimum's own run; printed with the number of runs of each. ``--duration`` shortens the run (the
 whole main job by default: 225 runs of it take about half an hour on two cores). Usage:
@@ -40,7 +40,7 @@ def load(duration):
 def evaluate(args):
     """(objective, constraint) at one point of the grid, in a worker."""
     duration, wheel, point = args
-    from runtime.design import Model
+    from runtime.studies.design import Model
 
     model = Model(load(duration), NAMES, ["carbody_acceleration_rms", "wheel_unloading_rate_pnorm"])
     values, _ = model.at(np.asarray(point))
@@ -48,14 +48,14 @@ def evaluate(args):
 
 
 def main():
-    from runtime import optimize
+    from runtime.studies import optimize
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, help="s of the run (default: the main job's)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     sc = load(args.duration)
-    from runtime.design import Model
+    from runtime.studies.design import Model
 
     nominal = Model(sc, NAMES, ["carbody_acceleration_rms"]).nominal
     box = [f"{n}={0.5 * v:g}:{2.0 * v:g}" for n, v in zip(NAMES, nominal)]

@@ -33,9 +33,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from runtime import scenario
-from runtime.compiled import CompiledStepper
-from runtime.coupling import DenseStepper, StructuredStepper
 from runtime.simulation import build
+from runtime.step.compiled import CompiledStepper
+from runtime.step.coupling import DenseStepper, StructuredStepper
 
 EXAMPLES = Path(__file__).parent.parent / "examples"
 
@@ -85,7 +85,7 @@ def prepared(stepper_class, sc):
 
 def step_count(coupling) -> dict:
     """The work of one default step on the beam (full formulation, static correction) by term, counted from
-    runtime/compiled.py's loops: flops (a multiply-add is 2) and the bytes moved over the (W, N) arrays of the
+    runtime/step/compiled.py's loops: flops (a multiply-add is 2) and the bytes moved over the (W, N) arrays of the
     shapes (each pass reads or writes N W doubles); the beam's tables read once for each distinct sum of the
     wheels' positions (S of them); the vehicle terms by its blocks (car k: n_k DOFs, w_k wheels)."""
     N, W = coupling.N, coupling.W
@@ -106,7 +106,7 @@ def step_count(coupling) -> dict:
 
 
 def compiled_offsets(names):
-    from runtime.compiled import _offsets
+    from runtime.step.compiled import _offsets
 
     return _offsets(names)
 
@@ -172,8 +172,8 @@ from pathlib import Path
 sys.path.insert(0, sys.argv[1])
 from threadpoolctl import threadpool_limits
 from runtime import scenario
-from runtime.compiled import CompiledStepper
 from runtime.simulation import build
+from runtime.step.compiled import CompiledStepper
 examples, steps = Path(sys.argv[1]) / "examples", int(sys.argv[2])
 sc = scenario.load(examples / "reference_train.toml")
 fe = tomllib.loads((examples / "embankment_soft_zone.toml").read_text())["track"]

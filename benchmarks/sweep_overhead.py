@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from runtime import sweep
+from runtime.studies import sweep
 
 SCENARIO = """
 [train]

@@ -15,7 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from figures import target  # noqa: E402
-from runtime import results, scenario  # noqa: E402
+from runtime import scenario  # noqa: E402
+from runtime.outputs import results  # noqa: E402
 from runtime.simulation import simulate  # noqa: E402
 
 HERE = Path(__file__).parent

@@ -4,7 +4,7 @@ Bad input of any kind (an :class:`modelgen.errors.InputError`) is printed withou
 and ends the command with exit code 2; a run that cannot go on (a non-finite state) with exit code
 1. Output paths are checked before any work, and a command's files are moved into place only when
 the whole command has succeeded (modelgen.atomic.transaction): a failure leaves every output as it
-was. A sweep writes each finished case as it comes (runtime/sweep.py).
+was. A sweep writes each finished case as it comes (runtime/studies/sweep.py).
 """
 
 from __future__ import annotations
@@ -269,11 +269,11 @@ def _derive(args) -> int:
 
 def _simulate(args) -> int:
     from runtime import scenario
-    from runtime.compiled import compile_ahead
+    from runtime.step.compiled import compile_ahead
 
     sc = scenario.load(args.scenario)
     with compile_ahead(sc):  # a first run's stepper compiles while the rest is imported and set up
-        from runtime import results
+        from runtime.outputs import results
         from runtime.simulation import simulate
 
         for warning in sc.irregularity.warnings:
@@ -338,7 +338,7 @@ def _irregularity(args) -> int:
 
 
 def _sweep(args) -> int:
-    from runtime import sweep
+    from runtime.studies import sweep
 
     summary = sweep.sweep(args.scenario, args.vary, args.out, seeds=args.seeds, scheduler=args.scheduler,
                           workers=args.workers, progress=not args.quiet, restart=args.restart)
@@ -349,7 +349,9 @@ def _sweep(args) -> int:
 
 
 def _sensitivity(args) -> int:
-    from runtime import results, scenario, sensitivities, sensitivity_report
+    from runtime import scenario
+    from runtime.outputs import results
+    from runtime.studies import sensitivities, sensitivity_report
 
     sc = scenario.load(args.scenario)
     result = sensitivities.sensitivity(sc, args.wrt, args.of, mode=args.mode, progress=not args.quiet)
@@ -366,10 +368,12 @@ def _sensitivity(args) -> int:
 def _optimize(args) -> int:
     from pathlib import Path
 
-    from runtime import optimize, results, scenario
-    from runtime.design import scenario_at
+    from runtime import scenario
+    from runtime.outputs import results
     from runtime.simulation import simulate
-    from runtime.sweep import scenario_key
+    from runtime.studies import optimize
+    from runtime.studies.design import scenario_at
+    from runtime.studies.sweep import scenario_key
 
     sc = scenario.load(args.scenario)
     design = optimize.parse(sc, args.vary, args.minimize, args.subject_to, args.seeds)
@@ -377,7 +381,7 @@ def _optimize(args) -> int:
     if args.scheduler:
         from dask.distributed import Client, LocalCluster
 
-        from runtime.sweep import _connect
+        from runtime.studies.sweep import _connect
 
         client = _connect(Client, LocalCluster, args.scheduler, None)
     try:

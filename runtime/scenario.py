@@ -28,8 +28,8 @@ import numpy as np
 
 from modelgen.checks import known_keys, number, plausible, read_text, whole
 from modelgen.errors import Collector, InputError, Problem
-from runtime import window as window_module
 from runtime.irregularity import check_covers
+from runtime.outputs import window as window_module
 from runtime.train import assemble
 
 TABLES = {"train": True, "track": True, "irregularity": False, "contact": False, "solver": True, "output": False,
@@ -58,8 +58,8 @@ class Scenario:
     formulation: str  # "full" | "paper"
     initial: str  # "static" | "rest"
     correction: bool  # the static correction of the modal track (residual flexibility)
-    contact: object  # None: displacement compatibility (the paper); else a runtime.contact.Hertz
-    window: object  # runtime.window.Window: where the indices count
+    contact: object  # None: displacement compatibility (the paper); else a runtime.step.contact.Hertz
+    window: object  # runtime.outputs.window.Window: where the indices count
     beta: float
     gamma: float
     probes: tuple[float, ...]
@@ -264,7 +264,7 @@ def _time_step(c: Collector, dt: float, speed: float, track, irregularity, modul
         periods.append((2 * math.pi / omega, f"the vehicle {name} on rigid track (its highest natural frequency)",
                         "or check its suspension values"))
     if contact is not None:
-        from runtime.contact import contact_frequency
+        from runtime.step.contact import contact_frequency
 
         periods.append((2 * math.pi / contact_frequency(contact, train.static_load, train.wheel_mass),
                         "a wheel on its Hertz contact spring over rigid rail", "or check contact.hertz_constant"))
@@ -438,7 +438,7 @@ def _irregularity(c: Collector, table, base_dir: Path):
 
 
 def _contact(c: Collector, table):
-    from runtime import contact
+    from runtime.step import contact
 
     return contact.from_table(table, c, "contact")
 

@@ -8,7 +8,7 @@ Signals (all downward positive, SI units):
   ``carbody_pitch_acceleration(time, carbody)`` (rad/s^2), for the acceleration at a point (Eq. 19);
 - ``wheel_load(time, wheel)``: P of Eq. (8), compression positive, static load included;
 - ``wheel_displacement(time, wheel)``: z_w, from static equilibrium on rigid smooth rail;
-- with Hertz contact, ``contact_compression(time, wheel)``: delta of runtime/contact.py (m), <= 0 while the
+- with Hertz contact, ``contact_compression(time, wheel)``: delta of runtime/step/contact.py (m), <= 0 while the
   wheel is off the rail;
 - ``wheel_unloading_rate(time, wheel)``: (P_static - P) / P_static, Eq. (20) with the sign that
   codes use (the paper prints P / P_static - 1, a load increase);
@@ -20,10 +20,11 @@ Signals (all downward positive, SI units):
   sum_n A_n shape_n(p) + sum_w R(p, x_w) P_w, with R the static response per unit rail load that
   the retained modes leave out (FETrack.continuum_residual), with the static correction on;
 - ``in_window_wheel(time, wheel)``, ``in_window_carbody(time, carbody)`` (while all wheels of its vehicle are
-  inside), ``in_window_probe(time)``: 1 where the sample counts for the indices (runtime/window.py), 0 elsewhere.
+  inside), ``in_window_probe(time)``: 1 where the sample counts for the indices (runtime/outputs/window.py),
+  0 elsewhere.
 
 The records keep every ``[output] every``-th step; the peaks, the tension and the loss of contact are taken
-over every step all the same (runtime.results.Peaks, the attribute ``every_step``).
+over every step all the same (runtime.outputs.results.Peaks, the attribute ``every_step``).
 """
 
 from __future__ import annotations
@@ -41,9 +42,9 @@ from modelgen import progress as progress_module
 from modelgen.atomic import atomic_path
 from modelgen.errors import SimulationError
 from runtime import scenario as scenario_module
-from runtime.coupling import Coupling, StructuredStepper
-from runtime.newmark import Newmark
-from runtime.results import Peaks, to_netcdf
+from runtime.outputs.results import Peaks, to_netcdf
+from runtime.step.coupling import Coupling, StructuredStepper
+from runtime.step.newmark import Newmark
 
 
 def build(sc: scenario_module.Scenario, track=None, origin: float = 0.0) -> tuple[Coupling, Newmark]:
@@ -58,7 +59,7 @@ CHUNK = 2000  # steps per call of a stepper's advance
 
 def default_stepper(coupling, newmark):
     """The compiled structured step where the track's shapes can be compiled, else the NumPy one."""
-    from runtime.compiled import CompiledStepper, track_kernel
+    from runtime.step.compiled import CompiledStepper, track_kernel
 
     if track_kernel(coupling.track, correction=False) is not None:
         return CompiledStepper(coupling, newmark)
@@ -95,7 +96,7 @@ BLOCK_BYTES = 64 * 2**20  # rows kept in memory before a block goes to disk, whe
 def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=None) -> xr.Dataset:
     """Simulate a scenario (a path, TOML text, a dict, or a Scenario); see the module docstring.
 
-    ``stepper(coupling, newmark)`` makes the stepper: the default, or runtime.coupling's
+    ``stepper(coupling, newmark)`` makes the stepper: the default, or runtime.step.coupling's
     StructuredStepper or DenseStepper (the naive baseline). With ``out`` (a path) the records
     stream to disk in blocks of about BLOCK_BYTES, so memory stays bounded however long the run;
     the file is written atomically and returned opened lazily. Without it the Dataset is in memory.
@@ -108,7 +109,7 @@ def simulate(scenario, *, progress: bool = False, stepper=default_stepper, out=N
     plan = segments(sc)
     with contextlib.ExitStack() as stack:  # with ``out``: a temporary file, renamed onto out at the end
         if stepper is default_stepper:  # a first run compiles the stepper while it is set up (unless the command has)
-            from runtime.compiled import compile_ahead
+            from runtime.step.compiled import compile_ahead
 
             stack.enter_context(compile_ahead(sc))
         steppers = Steppers(sc, stepper)
@@ -338,8 +339,8 @@ def _dataset(sc, train, out, time) -> xr.Dataset:
 
 
 def _variables(sc, train, out, time) -> dict:
-    """The signals of a block of rows as (dims, values, attrs), all that runtime.results.Peaks reads."""
-    from runtime import window
+    """The signals of a block of rows as (dims, values, attrs), all that runtime.outputs.results.Peaks reads."""
+    from runtime.outputs import window
 
     acc, P = out["acc"], out["P"]
     x = train.x0[None, :] + train.speed * time[:, None]  # wheel positions (time, wheel)

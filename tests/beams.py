@@ -7,8 +7,8 @@ moving load, starting at rest (the load applied as a step, as in the closed form
 
 import numpy as np
 
-from runtime.coupling import Coupling, StructuredStepper
-from runtime.newmark import Newmark
+from runtime.step.coupling import Coupling, StructuredStepper
+from runtime.step.newmark import Newmark
 from runtime.train import Train
 
 

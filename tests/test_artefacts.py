@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from beams import winkler_green
-from runtime import results, scenario
+from runtime import scenario
+from runtime.outputs import results
 from runtime.simulation import simulate
 from scenarios import cli
 

@@ -7,8 +7,10 @@ import pytest
 
 import runtime
 from modelgen.errors import InputError
-from runtime import results, scenario, sweep
-from runtime.sensitivities import sensitivity
+from runtime import scenario
+from runtime.outputs import results
+from runtime.studies import sweep
+from runtime.studies.sensitivities import sensitivity
 
 SECOND = "0:articulated_pair.carbodies[1]"
 DATA = {"train": {"vehicles": ["articulated_pair", "two_axle_wagon"], "speed_kmh": 200.0, "start": 150.0},

@@ -1,4 +1,4 @@
-"""The notice while Numba compiles (runtime/compiling.py): what compiles, how long it took the last time on
+"""The notice while Numba compiles (runtime/step/compiling.py): what compiles, how long it took the last time on
 this machine, nothing once it is cached; a progress bar without a rate or a time left until it has moved twice;
 the second process of a first compilation, and the cache's stale builds."""
 
@@ -26,7 +26,7 @@ SCRIPT = textwrap.dedent("""
     from modelgen import progress
     progress.shown = lambda: True  # as on a terminal
     import tiny
-    from runtime.compiling import first_call
+    from runtime.step.compiling import first_call
     with first_call((tiny.twice,), "the tiny kernel"):
         assert tiny.twice(2.0) == 4.0
 """)
@@ -63,7 +63,8 @@ def test_a_bar_shows_no_rate_until_it_has_moved_twice(monkeypatch, capsys):
 STEPPER = textwrap.dedent("""
     import hashlib, sys
     import runtime
-    from runtime import compiled, scenario
+    from runtime import scenario
+    from runtime.step import compiled
     sc = scenario.load({scenario!r}).replaced({{"solver.duration": 0.02}})
     ds = runtime.simulate(sc, progress=False)
     print(hashlib.sha256(ds.wheel_load.values.tobytes() + ds.carbody_acceleration.values.tobytes()).hexdigest())
@@ -74,7 +75,7 @@ STEPPER = textwrap.dedent("""
 
 def test_the_first_run_compiles_ahead_on_two_cores_what_the_stepper_then_loads(tmp_path):
     """A first run (an empty Numba cache) compiles the stepper ahead, in another process, while it sets up
-    (runtime.compiling.ahead), and that process compiles _operator in a third (alongside), all with the signatures
+    (runtime.step.compiling.ahead), and that process compiles _operator in a third (alongside), all with the signatures
     that the run calls them with: each has one entry in the cache, not a second one compiled where the first did
     not fit, and the run loads _advance from there rather than compiling it. The results equal a run with
     everything cached, to the bit."""
@@ -95,7 +96,7 @@ def test_the_part_compiled_alongside_has_the_signature_the_stepper_calls(tmp_pat
     _step calls it with, and says so. A declaration that does not fit fails there silently, and _advance then
     compiles _operator itself, on one core: a first run seconds longer, with the same results."""
     env = fresh(tmp_path)
-    script = "from runtime import compiled; print(compiled.compile_stepper(False))"
+    script = "from runtime.step import compiled; print(compiled.compile_stepper(False))"
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["True"]
@@ -103,10 +104,10 @@ def test_the_part_compiled_alongside_has_the_signature_the_stepper_calls(tmp_pat
 
 def test_builds_of_other_sources_are_dropped(tmp_path):
     """Numba keys a cached build by its own file only; tangent.py's builds hold compiled.py's functions. The cache
-    keeps the SHA-256 of the kernel sources (runtime.compiling.drop_stale_builds): where it differs, the kernel
+    keeps the SHA-256 of the kernel sources (runtime.step.compiling.drop_stale_builds): where it differs, the kernel
     modules' builds go (a build of tangent.py after a change of compiled.py alone); where it matches, they stay."""
     env = fresh(tmp_path)
-    script = "import runtime.compiled as c; print(c._advance._cache._cache_path)"
+    script = "import runtime.step.compiled as c; print(c._advance._cache._cache_path)"
 
     def imported() -> Path:
         done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
@@ -132,7 +133,7 @@ def test_a_second_process_that_does_not_end_is_killed_at_the_wait():
     reaped after the timeout, and the body goes on (compiling here what it needs)."""
     script = textwrap.dedent("""
         import os, time
-        from runtime import compiling
+        from runtime.step import compiling
         with compiling.alongside(lambda: time.sleep(60)) as wait:
             start = time.monotonic()
             wait(0.5)
@@ -154,7 +155,7 @@ AHEAD = textwrap.dedent("""
     import numba
     sys.path.insert(0, {folder!r})
     import tiny
-    from runtime import compiling
+    from runtime.step import compiling
 
     def compile_all(ready):  # the part on two cores, then the rest on one
         time.sleep(1.0)
@@ -172,7 +173,7 @@ AHEAD = textwrap.dedent("""
 
 
 def test_a_compilation_ahead_lets_the_body_go_on_at_its_word_and_its_first_call_load_it(tmp_path):
-    """runtime.compiling.ahead: the body (a run's set-up) waits until the other process says that what is left of
+    """runtime.step.compiling.ahead: the body (a run's set-up) waits until the other process says that what is left of
     its compilation runs on one core, then goes on beside it; the first call waits for that process to end, and
     loads what it compiled from the cache, compiling nothing itself."""
     (tmp_path / "tiny.py").write_text(TINY)

@@ -1,4 +1,4 @@
-"""Hertz wheel-rail contact (runtime/contact.py): an independent solve_ivp reference with events, the limit
+"""Hertz wheel-rail contact (runtime/step/contact.py): an independent solve_ivp reference with events, the limit
 G -> 0, energy through flights and landings, rough track at speed, the three steppers, the contact
 equation, the static start, and bad input."""
 
@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from runtime import contact, results, scenario
+from runtime import scenario
 from runtime.cli import main
-from runtime.coupling import DenseStepper, StructuredStepper
+from runtime.outputs import results
 from runtime.simulation import build, default_stepper, simulate
+from runtime.step import contact
+from runtime.step.coupling import DenseStepper, StructuredStepper
 from scenarios import as_toml
 
 BEAM = {"model": "beam", "length": 120.0, "bending_stiffness": 1.33e7, "mass_per_length": 1500.0,
@@ -264,7 +266,7 @@ def test_the_paper_formulation_is_refused_with_hertz_contact():
 def test_a_contact_solve_that_does_not_converge_ends_with_exit_1_naming_the_step(tmp_path, capsys, monkeypatch):
     """The compiled step's Newton iterations cut to one: the contact solve cannot converge once the wheels meet
     the dip; the command ends with exit 1, names the file, the step and its time, and leaves no output."""
-    from runtime import compiled
+    from runtime.step import compiled
 
     monkeypatch.setattr(compiled, "MAX_ITERATIONS", 1)
     path = tmp_path / "dip.toml"

@@ -96,10 +96,10 @@ def test_bad_names_are_refused_with_the_fix():
 
 def test_every_design_is_assessed_over_the_start_s_window():
     """On a following track the default window begins after the vehicles' start-up, which the suspension sets: a
-    design's scenario (runtime.design.scenario_at) keeps the start's window, where its own default would begin
+    design's scenario (runtime.studies.design.scenario_at) keeps the start's window, where its own default would begin
     later (an overdamped secondary suspension: half the stiffness, four times the damping)."""
     from runtime import scenario
-    from runtime.design import scenario_at
+    from runtime.studies.design import scenario_at
     from test_sensitivity import TRACK
 
     data = base(track={k: v for k, v in TRACK.items() if k != "length"} | {"extent": "following", "modes": 40})

@@ -7,7 +7,8 @@ import pytest
 
 import runtime
 from modelgen.errors import InputError
-from runtime import results, scenario
+from runtime import scenario
+from runtime.outputs import results
 from runtime.simulation import segments
 
 EI, MASS, K = 1.33e7, 1500.0, 9.4e7

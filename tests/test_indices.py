@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.signal import freqs
 
-from runtime import indices as ix
+from runtime.outputs import indices as ix
 from runtime.tracks.beam import BeamTrack
 
 FS = 200.0

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from runtime import optimize, scenario
+from runtime import scenario
+from runtime.studies import optimize
 from scenarios import as_toml, cli
 from test_sensitivity import base
 

@@ -1,4 +1,4 @@
-"""The figures of a run (runtime.results.figures) checked by their layout boxes: every car body drawn, the
+"""The figures of a run (runtime.outputs.results.figures) checked by their layout boxes: every car body drawn, the
 uncounted ones marked, the y range over all drawn data, the axes as wide as the figure allows and every legend
 inside the figure and clear of the axes it does not belong to."""
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import runtime
-from runtime import results
+from runtime.outputs import results
 
 matplotlib.use("Agg")
 

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from modelgen.errors import InputError
-from runtime import scenario, sweep, vehicles
+from runtime import scenario, vehicles
+from runtime.studies import sweep
 from scenarios import cli, interruptible
 
 ROOT = Path(__file__).parent.parent
@@ -214,7 +215,8 @@ def test_bad_targets_are_refused_before_the_run(tmp_path):
 
 def test_a_failing_summary_leaves_no_output(tmp_path, monkeypatch):
     """Everything the command writes moves into place only when it has all succeeded."""
-    from runtime import cli, results
+    from runtime import cli
+    from runtime.outputs import results
 
     path = tmp_path / "s.toml"
     path.write_text(short())
@@ -434,7 +436,7 @@ def test_no_room_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
                          preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000)))
     assert run.returncode == 2 and "ulimit -f" in run.stderr and "Traceback" not in run.stderr, run.stderr
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
-    from runtime import results
+    from runtime.outputs import results
 
     def full(data, target):
         raise OSError(errno.ENOSPC, "No space left on device", str(target))
@@ -497,7 +499,7 @@ probes = [40.0]
 def dipped_weld():
     """A dipped weld at 10 m, outside the default window (20 to 60 m), at 200 km/h with compatibility contact:
     its two leading wheels are pulled in tension there. Recorded at every step and at every 2000th."""
-    from runtime.results import summary
+    from runtime.outputs.results import summary
     from runtime.simulation import simulate
 
     runs = {}
@@ -527,7 +529,7 @@ def test_peaks_tension_and_contact_loss_come_from_every_step(dipped_weld):
 
 
 def test_ride_indices_are_not_counted_from_records_under_200_hz():
-    from runtime.results import summary
+    from runtime.outputs.results import summary
     from runtime.simulation import simulate
 
     fine, coarse = (summary(simulate(short(**{"start = 0.0": "start = 100.0", "probes = [100.0]": f"probes = [100.0]\nevery = {every}\n"
@@ -542,7 +544,7 @@ def test_ride_indices_are_not_counted_from_records_under_200_hz():
 def test_tension_outside_the_window_is_reported_and_invalidates(dipped_weld):
     """The window is for the indices: the wheels in tension at the dip, before the window, are reported with
     their seconds (counted on every step), the place and that it was outside; their rows are INVALID."""
-    from runtime.results import format_summary
+    from runtime.outputs.results import format_summary
 
     full, out = dipped_weld[1]
     inside = full.in_window_wheel.values == 1
@@ -562,7 +564,7 @@ def test_tension_outside_the_window_is_reported_and_invalidates(dipped_weld):
 def test_hertz_wheels_started_at_rest_off_the_rail_are_reported(tmp_path):
     """Hertz contact from rest: the wheels start at z = 0, above a rail that the 2 mm dip under the first wheel
     lowers: that wheel flies until it lands, before the window, and the summary says so."""
-    from runtime.results import format_summary, summary
+    from runtime.outputs.results import format_summary, summary
     from runtime.simulation import simulate
 
     text = DIP.replace("start = 9.5", "start = 12.55").replace("duration = 0.12", "duration = 0.02")  # wheel at 10 m

@@ -1,8 +1,8 @@
-"""Sensitivities (runtime/sensitivities.py, runtime/tangent.py): the gradient against central finite
+"""Sensitivities (runtime/studies/sensitivities.py, runtime/step/tangent.py): the gradient against central finite
 differences of runtime.simulate in every configuration (formulations, static and rest start, with and
 without the static correction, beam and FE tracks, Hertz contact, every kind of parameter and irregularity), forward
 against reverse, the transposed pieces of the step against the pieces (on random vectors), the
-pseudo-loads against the derivative of the coupled equations of runtime.coupling.Coupling.dense, the
+pseudo-loads against the derivative of the coupled equations of runtime.step.coupling.Coupling.dense, the
 JSON and the bad input."""
 
 import json
@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 
 import runtime
-from runtime import compiled, irregularity, results, scenario, tangent
-from runtime import sensitivities as S
+from runtime import irregularity, scenario
 from runtime.cli import main
-from runtime.coupling import StructuredStepper
+from runtime.outputs import results
 from runtime.simulation import build, simulate
+from runtime.step import compiled, tangent
+from runtime.step.coupling import StructuredStepper
+from runtime.studies import sensitivities as S
 from scenarios import as_toml
 
 TRACK = {"model": "beam", "length": 60.0, "bending_stiffness": 1.33e7, "mass_per_length": 1500.0,
@@ -60,7 +62,7 @@ def fe_case(formulation="paper", correction=True):
 
 def written_out(ds, outputs):
     """The outputs over a simulation's samples in the window, written out here: the rms, or the p-norm (p = 8) of
-    the positive part (runtime/sensitivities.py)."""
+    the positive part (runtime/studies/sensitivities.py)."""
     counted = {"carbody": ds.in_window_carbody.values, "wheel": ds.in_window_wheel.values,
                "probe": np.repeat(ds.in_window_probe.values[:, None], ds.sizes["probe"], axis=1)}
     out = []

@@ -14,8 +14,8 @@ from scipy.integrate import solve_ivp
 import runtime
 from modelgen.errors import InputError
 from runtime import scenario
-from runtime.coupling import DenseStepper
 from runtime.simulation import simulate
+from runtime.step.coupling import DenseStepper
 from scenarios import cli
 
 ROOT = Path(__file__).parent.parent
@@ -177,7 +177,7 @@ def test_the_lu_solves_of_several_right_hand_sides_solve_the_system_and_its_tran
     """The compiled step's LU (partial pivoting) and its solves for rows of right-hand sides, A x = b and
     A^T x = b, on a matrix that needs its rows swapped (the step's own W x W systems seldom do), against the
     residual of the system itself."""
-    from runtime.compiled import _lu_factor, _lu_solve_rows, _lu_solve_rows_transposed
+    from runtime.step.compiled import _lu_factor, _lu_solve_rows, _lu_solve_rows_transposed
 
     rng = np.random.default_rng(3)
     A = rng.normal(size=(32, 32))
@@ -313,7 +313,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, change, words):
 def test_non_finite_state_stops_with_step_and_time(tmp_path, monkeypatch):
     """A state that turns non-finite inside the compiled step (a NaN put into the first chunk's state, as an
     overflow would) stops the run with exit 1, the scenario, the step and its time; nothing is written."""
-    from runtime.compiled import CompiledStepper
+    from runtime.step.compiled import CompiledStepper
 
     advance = CompiledStepper.advance
 
@@ -365,7 +365,7 @@ def test_irregularity_command_and_indices_in_the_summary(tmp_path):
         assert np.allclose(column, exact, rtol=1e-9, atol=1e-12 * np.abs(exact).max())
     png = (tmp_path / "sample.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and int.from_bytes(png[16:20], "big") > 500  # a picture, some 1000 px wide
-    from runtime import results
+    from runtime.outputs import results
 
     summary = results.summary(simulate(sc))
     items = {(r["item"], r["index"]) for r in summary["assessment"]}
@@ -392,8 +392,8 @@ def test_a_state_turning_non_finite_mid_run_names_its_step(stepper):
     import dataclasses
 
     from modelgen.errors import SimulationError
-    from runtime.coupling import StructuredStepper
     from runtime.simulation import default_stepper
+    from runtime.step.coupling import StructuredStepper
 
     sc = scenario.from_dict(base(), "poisoned", ROOT)
     sc = dataclasses.replace(sc, irregularity=Poisoned(5.0))  # the front wheel reaches x = 5 m at step 64
@@ -466,8 +466,8 @@ primary = { stiffness = 797.5e3, damping = 0.0 }
 def test_the_step_flushes_subnormal_numbers_to_zero():
     """A free vibration left behind decays toward subnormal numbers, whose arithmetic is many times slower:
     the Newmark update sets every dynamic value below 1e-200 in magnitude to zero, and keeps the rest."""
-    from runtime import compiled
-    from runtime.newmark import Newmark
+    from runtime.step import compiled
+    from runtime.step.newmark import Newmark
 
     nm = Newmark(1e-3)
     s = compiled.Step(0.0, 0.0, *nm.coefficients, nm.dt, nm.gamma, 0.0, 0.0)
@@ -495,8 +495,8 @@ def test_gram_matrices_from_the_table_equal_the_modal_sums(length, modes):
     """The compiled step reads G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi at the wheels from a table (O(W^2) a step);
     they equal the sums over the modes to 1e-10 of their largest entries, wheels off the section (zero) and at
     its ends included."""
-    from runtime import compiled
     from runtime.simulation import build
+    from runtime.step import compiled
 
     sc = scenario.load(base(train={"vehicles": ["china_star_power_car", "double_deck_coach"]},
                             track={"length": length, "modes": modes}))

@@ -12,7 +12,8 @@ import time
 
 import pytest
 
-from runtime import scenario, sweep
+from runtime import scenario
+from runtime.studies import sweep
 from scenarios import interruptible
 
 SCENARIO = """
@@ -70,7 +71,7 @@ def cluster():
 def test_each_row_is_the_summary_of_its_case_simulated_alone(scenario_file, tmp_path):
     """The sweep on its default local cluster: every row of summary.csv holds, for its case, the values of
     results.summary(runtime.simulate(the scenario with that case's changes)) run here in the test process."""
-    from runtime import results
+    from runtime.outputs import results
     from runtime.simulation import simulate
 
     out = tmp_path / "dask"

@@ -347,7 +347,7 @@ def test_a_moving_force_against_the_full_model_integrated_directly():
 @pytest.mark.parametrize("contact, formulation", [("compatibility", "paper"), ("compatibility", "full"), ("hertz", "full")])
 def test_the_compiled_step_equals_the_dense_baseline(contact, formulation, tmp_path, monkeypatch):
     """Both formulations and Hertz contact on the ballasted track: the compiled step against the naive dense one."""
-    from runtime.coupling import DenseStepper
+    from runtime.step.coupling import DenseStepper
 
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
     data = {"train": {"vehicles": ["two_axle_wagon"], "speed_kmh": 150.0, "start": 20.0},

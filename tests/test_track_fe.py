@@ -400,8 +400,8 @@ def test_fe_track_runs_through_the_simulation(tmp_path, monkeypatch, formulation
     """The whole simulation path on an FE track: the compiled step equals the dense baseline, and
     the subgrade outputs are the modal sums at their points."""
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
-    from runtime.coupling import DenseStepper
     from runtime.simulation import simulate
+    from runtime.step.coupling import DenseStepper
 
     data = {"train": {"vehicles": ["double_deck_coach"], "speed_kmh": 200.0, "start": 3.0},
             "track": SMALL_FE, "irregularity": {"kind": "harmonic", "amplitude": 0.001, "wavelength": 10.0},
@@ -492,8 +492,9 @@ def test_gram_matrices_from_the_rail_flexibility_equal_the_modal_sums(tmp_path, 
     h_i^(k)T F h_j from the rail DOFs' flexibility F (O(W^2) a step): equal to the sums over the modes to
     1e-12 of their largest entries, wheels off the section (zero), at its ends and on a node included."""
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
-    from runtime import compiled, scenario
+    from runtime import scenario
     from runtime.simulation import build
+    from runtime.step import compiled
 
     sc = scenario.load({"train": {"vehicles": ["double_deck_coach"], "speed_kmh": 200.0, "start": 3.0},
                         "track": SMALL_FE, "solver": {"dt": 5e-4, "duration": 0.15}})
@@ -513,8 +514,9 @@ def test_the_held_blocks_follow_the_wheels_into_new_elements(tmp_path, monkeypat
     (compiled._hold) and renews a wheel's when it enters another element: the Gram matrices and R of a Work carried
     along as the wheels move across elements, onto the section and off it, equal those of a fresh Work there."""
     monkeypatch.setenv("VTSGEN_CACHE", str(tmp_path))
-    from runtime import compiled, scenario
+    from runtime import scenario
     from runtime.simulation import build
+    from runtime.step import compiled
 
     sc = scenario.load({"train": {"vehicles": ["double_deck_coach"], "speed_kmh": 200.0, "start": 3.0},
                         "track": SMALL_FE, "solver": {"dt": 5e-4, "duration": 0.15}})

@@ -113,7 +113,7 @@ def residual_table(L, EI, k, N: int):
     N modal terms; otherwise (and without a foundation) the series split of the module docstring. The
     cosine series are summed on the grid by FFT.
 
-    Complex L, EI and k (a complex step, for the derivatives of runtime/sensitivities.py) give the table of
+    Complex L, EI and k (a complex step, for the derivatives of runtime/studies/sensitivities.py) give the table of
     T + i dT: the grid and the choice of method follow the real parts, the nodes scale with L."""
     import scipy.fft
 
@@ -175,7 +175,7 @@ def gram_table(L: float, coefficients: np.ndarray) -> tuple[float, np.ndarray]:
     intervals [s_j, s_j + h] of the nodes s_j = j h, 0 <= s_j <= 2L, k_N h <= GRAM_SPACING: T^(d)(s_j + t h) =
     sum_m polynomials[j, 6 d + m] t^m for d = 0, 1, 2 and 0 <= t <= 1, the quintic Hermite interpolant of T^(d)
     from T^(d), T^(d+1), T^(d+2) at the interval's two nodes (the derivatives up to the fourth summed by FFT at
-    the nodes), in the powers of t that runtime.compiled._grams evaluates by Horner's rule. The compiled step's
+    the nodes), in the powers of t that runtime.step.compiled._grams evaluates by Horner's rule. The compiled step's
     Gram matrices of the beam, sum_n Phi_n^(d)(x_i) Phi_n(x_j) / Lambda_n, are T^(d)(x_i - x_j) - T^(d)(x_i +
     x_j) with c_n = 1 / (m L Lambda_n)."""
     import scipy.fft

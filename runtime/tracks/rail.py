@@ -6,7 +6,7 @@ x-derivatives are those of the cubics, and the static flexibility the modes leav
 mode-acceleration correction) is R = G - sum_n Phi_n Phi_n / omega_n^2 on the rail DOFs, read at two points
 by their Hermite functions. A class using this provides ``rail_x`` (the nodes, m), ``rail_modes`` ((N, nodes)
 w and theta), ``rail_residual`` ((2 nodes, 2 nodes)), ``omega`` and ``length``; the compiled step evaluates
-the same interpolation (runtime/compiled.py, ``HERMITE``).
+the same interpolation (runtime/step/compiled.py, ``HERMITE``).
 """
 
 from __future__ import annotations

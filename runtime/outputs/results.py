@@ -44,7 +44,7 @@ BLOCK_ROWS = 1 << 16  # time samples read at once by summary (a file opened lazi
 
 class Peaks:
     """The extremes of a run, block by block of its samples: per vehicle, wheel, probe, subgrade point and
-    sleeper over the window (runtime/window.py), and per wheel the samples in tension (compatibility) or off the
+    sleeper over the window (runtime/outputs/window.py), and per wheel the samples in tension (compatibility) or off the
     rail (Hertz contact), inside the window and outside it, with the first of each. runtime.simulate runs one
     over every step (``every_step``, whatever [output] every keeps); summary() reads it, or runs one over the
     records of a Dataset that has none."""
@@ -72,7 +72,7 @@ class Peaks:
 
     def update(self, b, time: np.ndarray) -> None:
         """Take in a block of the signals (name -> array) at ``time`` (s)."""
-        from runtime import indices
+        from runtime.outputs import indices
 
         def masked_max(values, mask):
             return np.where(mask, values, -np.inf).max(axis=0) if len(values) else -np.inf
@@ -116,7 +116,7 @@ class Peaks:
 
 
 def summary(ds: xr.Dataset) -> dict:
-    """The indices of a run over its window (runtime/window.py): peaks per vehicle, wheel, probe and
+    """The indices of a run over its window (runtime/outputs/window.py): peaks per vehicle, wheel, probe and
     subgrade point, the ride indices per vehicle, the time each wheel spends in tension with the
     compatibility contact, or off the rail with Hertz contact (``contact_loss``, s, inside the window;
     ``contact_loss_outside_window`` beyond it), and every index against the limits quoted in docs/validation.md
@@ -124,7 +124,7 @@ def summary(ds: xr.Dataset) -> dict:
     (the results' ``every_step``) where the run kept it, else from the records; the ride indices from the
     records, read in blocks of time, so a long run on disk is never loaded whole. An item with no sample in the
     window has None."""
-    from runtime import indices
+    from runtime.outputs import indices
 
     time = ds.time.values
     sample = float(time[1] - time[0]) if time.size > 1 else float(ds.attrs["every"] * ds.attrs["dt"])
@@ -221,10 +221,10 @@ def summary(ds: xr.Dataset) -> dict:
 
 
 def _assessment(out: dict, carbodies: list[str], points: list[float]) -> list[dict]:
-    """Every index against its limits, one row per limit (runtime.indices.assess). With the compatibility
+    """Every index against its limits, one row per limit (runtime.outputs.indices.assess). With the compatibility
     contact, rows of a wheel in tension, and of its vehicle, are ``"invalid"``: the model does not hold
     there (with Hertz contact a wheel that leaves the rail is part of the model)."""
-    from runtime import indices
+    from runtime.outputs import indices
 
     lost = {w for w in out["contact_loss"] if out["contact"] == "compatibility"
             and out["contact_loss"][w] + out["contact_loss_outside_window"][w] > 0}  # the window is for indices only
@@ -339,7 +339,7 @@ def plot(ds: xr.Dataset, directory: str | Path, peaks: dict | None = None) -> li
     window)."""
     import matplotlib.pyplot as plt
 
-    from runtime import indices
+    from runtime.outputs import indices
 
     directory = Path(directory)
     written = []

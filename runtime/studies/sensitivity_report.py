@@ -1,10 +1,10 @@
-"""Presenting a sensitivity result (runtime/sensitivities.py): the entries of each output, the terminal
+"""Presenting a sensitivity result (runtime/studies/sensitivities.py): the entries of each output, the terminal
 table with the gradient's units, and the tornado chart of the elasticities."""
 
 from __future__ import annotations
 
 from modelgen.atomic import atomic_path
-from runtime.sensitivities import OUTPUTS, UNITS
+from runtime.studies.sensitivities import OUTPUTS, UNITS
 
 
 def labels(sc) -> dict[str, list[str]]:

@@ -32,7 +32,7 @@ from modelgen.errors import InputError, Problem
 def scenario_at(sc, changes: dict):
     """The scenario ``sc`` with the dotted keys ``changes`` replaced and its window held: every design is assessed
     over the samples of the start's window. The default window of a following track begins once the vehicles'
-    start-up has passed, which the suspension sets (runtime.window.default_following); left to each design, it
+    start-up has passed, which the suspension sets (runtime.outputs.window.default_following); left to each design, it
     would move with the parameters, and the outputs would jump where it does (an overdamped secondary
     suspension starts its window a second later)."""
     return dataclasses.replace(sc.replaced(changes), window=sc.window)
@@ -44,8 +44,8 @@ class Model:
 
     def __init__(self, scenario, wrt, of):
         from runtime import scenario as scenario_module
-        from runtime.sensitivities import OUTPUTS, entry_counts, resolve
-        from runtime.sweep import scenario_key
+        from runtime.studies.sensitivities import OUTPUTS, entry_counts, resolve
+        from runtime.studies.sweep import scenario_key
 
         self.sc = scenario_module.load(scenario)
         params, self.outputs = resolve(self.sc, list(wrt), list(of))
@@ -61,7 +61,7 @@ class Model:
         p = np.asarray(p, dtype=float).ravel()
         key = p.tobytes()
         if key not in self._seen:
-            from runtime.sensitivities import sensitivity
+            from runtime.studies.sensitivities import sensitivity
 
             sc = scenario_at(self.sc, dict(zip(self.keys, map(float, p))))
             result = sensitivity(sc, self.names, self.outputs)
@@ -81,7 +81,7 @@ class Model:
 
 
 class SimulationFunction(ca.Callback):
-    """p -> the outputs as a casadi.Function (a Callback), its Jacobian from the model (runtime.design.Model, or
+    """p -> the outputs as a casadi.Function (a Callback), its Jacobian from the model (runtime.studies.design.Model, or
     optimize.SampleMean: anything with names, outputs, sizes, nominal and at(p)), or CasADi's finite differences."""
 
     def __init__(self, model: Model, name: str, finite_differences: bool):

@@ -1,7 +1,7 @@
 """Sensitivities of a scenario's outputs to its parameters: the derivative of the discrete Newmark
-solution, exact to rounding, by the tangent or the adjoint of the compiled step (runtime/tangent.py).
+solution, exact to rounding, by the tangent or the adjoint of the compiled step (runtime/step/tangent.py).
 
-Outputs. Each is a norm over the recorded steps inside the window (runtime/window.py), i.e. over
+Outputs. Each is a norm over the recorded steps inside the window (runtime/outputs/window.py), i.e. over
 the time samples t_r = r * every * dt of the Dataset of :func:`runtime.simulate` that count for that
 entry (R_y of them, the mask held at its nominal value): the rms (p = 2) or, as a smooth stand-in for
 the peak that a limit is written on, the p-norm of the positive part (p = P_NORM = 8):
@@ -35,7 +35,7 @@ grid of the beam's residual table.
 The derivative data (:func:`directions`): the vehicle matrices' derivatives from the generated CasADi
 modules (evaluated once per run), the track's by a complex step of its own formulas (the beam's
 frequencies and residual table), the shapes' by their analytic dependence on x, the length and the
-mass (runtime/tangent.py). The start is differentiated as it is solved: the static start by the
+mass (runtime/step/tangent.py). The start is differentiated as it is solved: the static start by the
 same pseudo-loads and the coupled static matrix, the start at rest likewise. ``forward`` carries one
 tangent per parameter along the primal run; ``reverse`` stores a checkpoint every CHUNK steps, and
 runs the adjoint of each output entry back through each segment recomputed from its checkpoint (memory
@@ -57,9 +57,9 @@ from threadpoolctl import threadpool_limits
 from modelgen import progress
 from modelgen.errors import Collector, InputError, Problem, SimulationError
 from runtime import scenario as scenario_module
-from runtime import tangent
-from runtime.compiling import first_call
-from runtime.tangent import P_NORM  # the p-norms' exponent, where the sweeps take their sums
+from runtime.step import tangent
+from runtime.step.compiling import first_call
+from runtime.step.tangent import P_NORM  # the p-norms' exponent, where the sweeps take their sums
 from runtime.tracks.following import carry
 
 OUTPUTS = {  # output: the entries it has one J for
@@ -206,8 +206,8 @@ class Sweeps:
         self.window = _window(sc, sc.steps // sc.every + 1)
         self.hertz = c.contact is not None
         if self.hertz:  # the compression at the static loads, and G, the tolerance and the iterations of the solve
-            from runtime.contact import MAX_ITERATIONS
-            from runtime.coupling import contact_tolerance
+            from runtime.step.contact import MAX_ITERATIONS
+            from runtime.step.coupling import contact_tolerance
 
             self.contact = (np.ascontiguousarray(c.static_compression, dtype=float),
                             np.array([c.contact.constant, contact_tolerance(c), MAX_ITERATIONS]))
@@ -219,9 +219,9 @@ class Sweeps:
         """Make ``segment`` (runtime/tracks/following.py; the section is one) the current one: the run constants
         of its track model (made once a model), its vehicle constants, probes and the kernel's per-step arrays
         (``work``: the wheels' positions are the Work's) at its origin."""
-        from runtime import compiled
-        from runtime.coupling import StructuredStepper
         from runtime.simulation import build
+        from runtime.step import compiled
+        from runtime.step.coupling import StructuredStepper
 
         key = id(segment.track)
         if key not in self._made:
@@ -302,17 +302,17 @@ class Sweeps:
         return (u, v, a), (du, dv, da), y, dY
 
     def _hertz_initial(self):
-        """The Hertz start (runtime.coupling.Coupling.hertz_start) and its tangents. Its equations, over
+        """The Hertz start (runtime.step.coupling.Coupling.hertz_start) and its tangents. Its equations, over
         [q; A; z] = x and delta, with M u'' + C u' + K u = F - E P the Hertz system and J its Newton matrix:
 
             kinematic static start (v, a = 0 but z' = B_v x + V r', z'' = B_a x + V^2 r''):
                 J [dx; ddelta] = [L - E p_G - C_z dz' - M_z dz''; L_delta - R p_G],
-                dz', dz'' the derivatives of the wheels' kinematics at x held (the e-terms of runtime.tangent)
+                dz', dz'' the derivatives of the wheels' kinematics at x held (the e-terms of runtime.step.tangent)
             at rest (x = 0, v = 0): (I + R D) ddelta = L_delta - R p_G,  M da = L - E (D ddelta + p_G)
 
-        L, L_delta and p_G the pseudo-loads at the start (runtime.tangent._pseudo_hertz). The plain static
+        L, L_delta and p_G the pseudo-loads at the start (runtime.step.tangent._pseudo_hertz). The plain static
         start, taken where the kinematic one would hold a wheel to the rail in tension, is not differentiated."""
-        from runtime import compiled
+        from runtime.step import compiled
 
         c, sc = self.coupling, self.sc
         u, v, a, kind = c.hertz_start(sc.initial)
@@ -376,7 +376,7 @@ class Sweeps:
                 bar.update(n)
 
     def _primal(self, steps, state, rows, signals, solved):
-        """The primal steps ``steps`` on state (3, size) in place (runtime.tangent.primal; their solved unknowns
+        """The primal steps ``steps`` on state (3, size) in place (runtime.step.tangent.primal; their solved unknowns
         into ``solved`` when it has a row per step): (failed, status)."""
 
         c, sc, wk = self.coupling, self.sc, self.work
@@ -534,8 +534,9 @@ def _powers(sc, outputs: list[str]) -> np.ndarray:
 
 def _window(sc, records: int) -> np.ndarray:
     """(records, entries) of 0 and 1: which recorded samples count for each signal entry, in the order
-    [car bodies | wheels | probes] (runtime/window.py): a car body's while all wheels of its vehicle are inside."""
-    from runtime.window import masks
+    [car bodies | wheels | probes] (runtime/outputs/window.py): a car body's while all wheels of its vehicle are
+    inside."""
+    from runtime.outputs.window import masks
 
     train = sc.train
     time = np.arange(records) * sc.every * sc.dt
@@ -548,10 +549,10 @@ def _window(sc, records: int) -> np.ndarray:
 # --- the derivative data -----------------------------------------------------------------------------
 
 def directions(sc, coupling, params: list[Parameter]):
-    """runtime.tangent.Directions of the parameters (see there): the vehicle matrices' derivatives from the
+    """runtime.step.tangent.Directions of the parameters (see there): the vehicle matrices' derivatives from the
     generated CasADi modules, the track's by a complex step of its formulas, the shapes' analytically."""
-    from runtime.compiled import _offsets
-    from runtime.tangent import Directions
+    from runtime.step.compiled import _offsets
+    from runtime.step.tangent import Directions
     from runtime.tracks.beam import BeamTrack
 
     tr, track = coupling.train, sc.track
@@ -585,7 +586,7 @@ def directions(sc, coupling, params: list[Parameter]):
                     d[key][j, w] = J[key]
         elif p.kind == "track":
             _track_direction(sc, coupling, rest, p.value, d, j)
-        elif p.kind == "contact":  # G itself, or G = 4.57e-8 R^-0.149 (runtime.contact.zhai_constant)
+        elif p.kind == "contact":  # G itself, or G = 4.57e-8 R^-0.149 (runtime.step.contact.zhai_constant)
             d["dG"][j] = 1.0 if rest == "hertz_constant" else -0.149 * sc.contact.constant / p.value
     moving = bool(np.any(d["dx0"]) or np.any(d["dV"]))
     d["minus_slopes"], d["dT_minus"] = np.zeros((W, W)), np.zeros((P, W, W))
@@ -668,10 +669,10 @@ def _track_direction(sc, coupling, key: str, value: float, d: dict, j: int) -> N
 
 
 def _probes(sc, coupling, dirs, track):
-    """runtime.tangent.Probes: the probe positions, Phi there and its derivatives, their Hermite elements
-    (``track`` the kernel's runtime.compiled.Track)."""
-    from runtime import compiled
-    from runtime.tangent import Probes
+    """runtime.step.tangent.Probes: the probe positions, Phi there and its derivatives, their Hermite elements
+    (``track`` the kernel's runtime.step.compiled.Track)."""
+    from runtime.step import compiled
+    from runtime.step.tangent import Probes
 
     x = np.asarray(sc.probes, dtype=float) - coupling.origin  # track coordinates
     n = x.size

@@ -31,7 +31,7 @@ this gives, with Phi the (N, W) matrix of the Phi_w and k1, c1, m_w diagonal,
 
 and the residual rows d - R P = 0. The paper's formulation without the residual is symmetric.
 
-With Hertz contact (runtime/contact.py) the wheels are degrees of freedom of their own and the unknowns
+With Hertz contact (runtime/step/contact.py) the wheels are degrees of freedom of their own and the unknowns
 are u = [q; A; z; delta], delta the wheelsets' contact compressions (algebraic, like d). The vehicle
 with its wheels, the track and the contact:
 
@@ -54,8 +54,8 @@ import numpy as np
 import scipy.linalg
 
 from modelgen.errors import SimulationError
-from runtime.contact import MAX_ITERATIONS, TOLERANCE
-from runtime.newmark import Newmark
+from runtime.step.contact import MAX_ITERATIONS, TOLERANCE
+from runtime.step.newmark import Newmark
 from runtime.train import Train
 
 
@@ -82,7 +82,7 @@ class Coupling:
         self.origin = float(origin)  # m: the line position of the track's x = 0 (runtime/tracks/following.py)
         self.convective = {"paper": 0.0, "full": 1.0}[formulation]
         self.correction = bool(correction)
-        self.contact = contact  # None: displacement compatibility; else a runtime.contact.Hertz
+        self.contact = contact  # None: displacement compatibility; else a runtime.step.contact.Hertz
         self.nq, self.N, self.W = len(train.dofs), len(track.omega), len(train.wheels)
         if contact is not None:
             self.static_compression = contact.compression(train.static_load)
@@ -418,13 +418,13 @@ class StructuredStepper(Stepper):
     def _hertz_step(self, t_new: float, u, v, a):
         """The step with Hertz contact. The vehicle rows give q = y + Z z and, by the Schur complement X on
         the wheels, z = z_k - X^-1 P; the modes A = Lambda^-1 (b + Phi P). So the compressions solve the W x W
-        nonlinear system (runtime.contact.solve_compression)
+        nonlinear system (runtime.step.contact.solve_compression)
 
             delta + T P(delta) = c,   T = X^-1 + Phi^T Lambda^-1 Phi + R,   c = delta_s + z_k - Phi^T Lambda^-1 b - r
 
         with y = S_qq^-1 (M mu_q + C cu_q - Cc cu_z), z_k = X^-1 (m mu_z + c1 cu_z - Cc^T cu_q + P_s + Gq^T y)
         and b = mu_A + D cu_A."""
-        from runtime.contact import solve_compression
+        from runtime.step.contact import solve_compression
 
         c, tr, nm = self.coupling, self.coupling.train, self.newmark
         nq, N, n = c.nq, c.N, c.dynamic

@@ -68,7 +68,7 @@ class Design:
 
 
 def _term(c: Collector, where: str, text: str, sizes: dict, bound: float | None = None) -> Term | None:
-    from runtime.sensitivities import OUTPUTS
+    from runtime.studies.sensitivities import OUTPUTS
 
     output, _, aggregate = text.partition(":")
     if output not in OUTPUTS:
@@ -92,7 +92,7 @@ def _term(c: Collector, where: str, text: str, sizes: dict, bound: float | None 
 
 def parse(sc, vary: list[str], minimize: str, subject_to: list[str], seeds: int | None = None) -> Design:
     """The problem of the command's arguments; every bad argument at once (InputError: exit 2)."""
-    from runtime.sensitivities import entry_counts, resolve
+    from runtime.studies.sensitivities import entry_counts, resolve
 
     c = Collector("vtsgen optimize")
     sizes = entry_counts(sc)
@@ -155,11 +155,11 @@ def _reduce(term: Term, y):
 
 class SampleMean:
     """Each output and its Jacobian as the mean over the irregularity samples of a design problem (the interface
-    of runtime.design.Model): a point's samples run together, on Dask with a ``client``, else in turn."""
+    of runtime.studies.design.Model): a point's samples run together, on Dask with a ``client``, else in turn."""
 
     def __init__(self, sc, problem: Design, client=None):
-        from runtime.design import Model
-        from runtime.sweep import irregularity_seeds
+        from runtime.studies.design import Model
+        from runtime.studies.sweep import irregularity_seeds
 
         samples = [sc] if problem.seeds == 1 else [sc.replaced({"irregularity.seed": seed})
                                                    for seed in irregularity_seeds(sc, problem.seeds)]
@@ -188,7 +188,7 @@ def _sample_at(job):
     from pathlib import Path
 
     from runtime import scenario
-    from runtime.design import Model
+    from runtime.studies.design import Model
 
     data, source, base_dir, names, outputs, p = job
     return Model(scenario.from_dict(data, source, Path(base_dir)), names, outputs).at(p)
@@ -199,7 +199,7 @@ def optimize(sc, problem: Design, *, tolerance: float = 1e-6, iterations: int = 
     With a Dask ``client`` the samples of each point run on its cluster."""
     import casadi as ca
 
-    from runtime.design import SimulationFunction
+    from runtime.studies.design import SimulationFunction
 
     model = SampleMean(sc, problem, client)
     f = SimulationFunction(model, "vtsgen_simulation", False)

@@ -1,8 +1,8 @@
-"""The structured Newmark step of :class:`runtime.coupling.StructuredStepper`, compiled (Numba).
+"""The structured Newmark step of :class:`runtime.step.coupling.StructuredStepper`, compiled (Numba).
 
 Same algebra, same results to rounding: a chunk of steps runs in one compiled call, so the
 Python overhead (about 45 us a NumPy step) is paid once per chunk. The step (``_step``) is written in
-pieces that the tangent and the adjoint of the step (runtime/tangent.py) use as they are: ``_operator``
+pieces that the tangent and the adjoint of the step (runtime/step/tangent.py) use as they are: ``_operator``
 (the mode shapes at the wheels, the residual flexibility, the Gram matrices and the factors of the
 W x W system at one time), ``_predict`` and ``_rhs`` (the Newmark right-hand side M mu + C cu in the
 structured slots below), ``_products`` (the products of the modal vectors with the shapes at the wheels
@@ -15,7 +15,7 @@ six products that read it. With Hertz contact, ``_step_hertz`` likewise.
 A right-hand side of the compatibility step is given in four slots, (f_q, w, b_A, b_d): the vehicle
 rows f_q, a wheel-force vector w that loads the modes by Phi w and the residual rows by R w, and
 loads b_A and b_d of the modal and residual rows themselves, i.e. the vector
-[f_q; b_A + Phi w; b_d + R w] of runtime.coupling.Coupling.dense.
+[f_q; b_A + Phi w; b_d + R w] of runtime.step.coupling.Coupling.dense.
 
 Mode shapes and the residual flexibility are evaluated at the wheels only, inside the kernel, wheel-major
 (Phi[w, n], each wheel's row a contiguous, vectorised loop over the modes):
@@ -52,9 +52,9 @@ from numba.experimental import structref
 from numba.np import numpy_support
 
 from modelgen.errors import SimulationError
-from runtime.compiling import ahead, alongside, drop_stale_builds, first_call
-from runtime.contact import MAX_ITERATIONS, backward, cholesky, forward, solve_compression
-from runtime.coupling import StructuredStepper, contact_tolerance
+from runtime.step.compiling import ahead, alongside, drop_stale_builds, first_call
+from runtime.step.contact import MAX_ITERATIONS, backward, cholesky, forward, solve_compression
+from runtime.step.coupling import StructuredStepper, contact_tolerance
 
 SINE, HERMITE = 0, 1
 TINY = 1e-200  # flushed to zero (see _newmark_update)
@@ -123,7 +123,7 @@ class _WorkType(_FieldsType):
 
 class Vehicle(_Fields):
     """The vehicle's constants of a run. Its matrices are block diagonal by car: ``dofs`` and ``wheels`` hold the
-    offsets of each car's entries (runtime.compiled._offsets)."""
+    offsets of each car's entries (runtime.step.compiled._offsets)."""
 
     fields = {**dict.fromkeys(("Sinv", "Z", "Zc", "Zk", "Gq", "X", "Xinv", "Xd", "X2", "Mu", "Mv", "Ma", "M", "C", "K",
                                "Kc", "Cc"), F2), **dict.fromkeys(("m", "c1", "k1", "Ps", "x0"), F1),
@@ -312,7 +312,7 @@ class CompiledStepper(StructuredStepper):
 
     def advance(self, i0: int, steps: int, u, v, a, every: int, rates: bool = False):
         """Steps i0+1 .. i0+steps; returns (u, v, a, records, failed) with the rows of the steps i % every == 0
-        (with ``rates`` the modal velocities and accelerations too: runtime.coupling.Stepper.advance)."""
+        (with ``rates`` the modal velocities and accelerations too: runtime.step.coupling.Stepper.advance)."""
         c = self.coupling
         times = (i0 + 1 + np.arange(steps)) * self.newmark.dt
         x = c.train.x0[None, :] + c.train.speed * times[:, None]
@@ -363,9 +363,9 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
     Hertz contact, on two cores: a second process compiles _operator (``kept`` the literal KEPT_PHI, as _step
     calls it), and caches it, while this one compiles _predict, _rhs, _solve, _newmark_update and _mode_sum, and then
     _advance itself, with _operator loaded from the cache once that process has ended
-    (runtime.compiling.alongside). The halves take about as long; _advance's own compilation, last, stays
+    (runtime.step.compiling.alongside). The halves take about as long; _advance's own compilation, last, stays
     serial: LLVM optimises and emits its whole call tree once more. ``ready()`` is called when what is left
-    runs on one core (runtime.compiling.ahead). Returns whether the other process compiled _operator (None with
+    runs on one core (runtime.step.compiling.ahead). Returns whether the other process compiled _operator (None with
     Hertz contact or where it could not fork); where it did not, _advance compiled it here, on one core."""
     count, structs = types.int64, (Vehicle.numba_type(), Track.numba_type(), STEP, Work.numba_type())
     if hertz:
@@ -387,7 +387,7 @@ def compile_stepper(hertz: bool, ready=lambda: None) -> bool | None:
 
 
 def compile_ahead(sc):
-    """runtime.compiling.ahead for the stepper that a run of scenario ``sc`` will call, when that is a
+    """runtime.step.compiling.ahead for the stepper that a run of scenario ``sc`` will call, when that is a
     CompiledStepper (default_stepper; a following track's segments are models of the kind of sc.track): while
     the run's set-up goes on here, another process compiles it (compile_stepper)."""
     if track_kernel(sc.track, correction=False) is None:
@@ -1072,7 +1072,7 @@ def _operator(shift, veh, trk, s, wk, kept, modal, b_A, at):
     the step's products at the wheels ``at`` too, _shapes; with modal (3, 0, N) none), R, the Gram matrices, and the
     LU factors of the W x W system
     M_z = I + Y Lambda^-1 Phi + Xd R, Y Lambda^-1 Phi = X G0 + X2 G1 + V^2 m G2, G_k = (d^k Phi/dx^k)^T Lambda^-1 Phi
-    (runtime.coupling.StructuredStepper), a row at a time in one pass (X, X2, Xd block diagonal by car). In the
+    (runtime.step.coupling.StructuredStepper), a row at a time in one pass (X, X2, Xd block diagonal by car). In the
     paper's formulation without the correction (``s.symmetric``), M_z = X H with H = X^-1 + G0 symmetric positive
     definite: the Cholesky factor of H instead."""
     full = s.e != 0.0
@@ -1164,7 +1164,7 @@ def _solve(veh, trk, s, wk, at, c, f_q, w, b_d, q, A, d, force):
     _rows_dot(veh.Gq, y, dofs, wheels, TRANSPOSED, P_k, 1.0, 1.0)
     if s.symmetric:
         _rows_dot(veh.Xinv, P_k, wheels, wheels, AS_IS, force, 1.0, 0.0)
-        for b in range(B):  # H^-1 = L^-T L^-1 (runtime.contact, in place)
+        for b in range(B):  # H^-1 = L^-T L^-1 (runtime.step.contact, in place)
             for j in range(W):
                 force[b, j] -= Pc[b, j]
             forward(wk.system, force[b], force[b])
@@ -1405,7 +1405,7 @@ def _mode_sum(Phi, x, offset, out):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _wheels(veh, s, u, v, nq, at, r, dr, ddr, static, z, zd, zdd, P):
-    """The wheels by compatibility at a state: z = Phi^T A + d + r, z' and z'' (runtime.coupling.Coupling.wheels),
+    """The wheels by compatibility at a state: z = Phi^T A + d + r, z' and z'' (runtime.step.coupling.Coupling.wheels),
     and their force P = P_s + Kc^T q + Cc^T q' - k1 z - c1 z' - m z'' (P_s = ``static``: zero for a tangent), from
     the modal states at the wheels ``at`` (_at_wheels)."""
     W, V, full, d = z.size, s.V, s.e != 0.0, u.size - z.size
@@ -1476,7 +1476,7 @@ def _operator_hertz(shift, veh, trk, s, wk, third):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _rhs_hertz(veh, trk, s, u, v, a, nq, f_q, f_z, b_A):
-    """M mu + C cu with the wheels as DOFs, u = [q; A; z; delta] (runtime.coupling, Hertz):
+    """M mu + C cu with the wheels as DOFs, u = [q; A; z; delta] (runtime.step.coupling, Hertz):
 
         f_q = M mu_q + C cu_q - Cc cu_z,  f_z = m mu_z + c1 cu_z - Cc^T cu_q,  b_A = mu_A + D cu_A"""
     N, W, D, m, c1 = trk.Lam.size, f_z.size, trk.D, veh.m, veh.c1
@@ -1538,7 +1538,7 @@ def _step_hertz(shift, r, u, v, a, nq, veh, trk, s, wk, delta_s, hertz, third, P
     """One step of StructuredStepper._hertz_step (see there for the equations) from (u, v, a): _operator_hertz
     at the wheel positions wk.x0 + shift (the shapes' derivatives with ``third``), _rhs_hertz with the static loads,
     _eliminate_hertz, the contact solve delta + T P(delta) = c, c = delta_s + z_k - Phi^T L_b - r
-    (runtime.contact.solve_compression), and _finish_hertz: the contact forces into P and the new
+    (runtime.step.contact.solve_compression), and _finish_hertz: the contact forces into P and the new
     [q; A; z; delta] into ``new``. Returns 0, 1 when the state became non-finite, 2 when the contact
     iterations did not converge."""
     G, tolerance, iterations = hertz[0], hertz[1], int(hertz[2])

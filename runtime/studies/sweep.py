@@ -39,8 +39,8 @@ import numpy as np
 
 from modelgen.atomic import atomic_path, remove_stale
 from modelgen.errors import Collector, InputError, Interrupted, Problem
-from runtime import results
 from runtime import scenario as scenario_module
+from runtime.outputs import results
 
 SCENARIO_TABLES = ("train", "track", "irregularity", "solver", "output")
 MAX_WORKERS = 256

@@ -1,5 +1,5 @@
-"""What Numba compiles, said while it compiles: the stepper (runtime/compiled.py) and the sensitivities' sweeps
-(runtime/tangent.py) are compiled on their first call on an install, and cached on disk beside their modules.
+"""What Numba compiles, said while it compiles: the stepper (runtime/step/compiled.py) and the sensitivities' sweeps
+(runtime/step/tangent.py) are compiled on their first call on an install, and cached on disk beside their modules.
 
 :func:`first_call` wraps such a call. When Numba has no cached build of the function, a one-line notice names
 what compiles and how long it took the last time on this machine; the time it takes is kept in

@@ -1,10 +1,10 @@
-"""The tangent and the adjoint of the compiled step (runtime/compiled.py), for the sensitivities.
+"""The tangent and the adjoint of the compiled step (runtime/step/compiled.py), for the sensitivities.
 
 A Newmark step solves the equations of motion at t_{n+1},
 
     R(p; u', v', a') = M a' + C v' + K u' - F = 0,   v', a' the Newmark updates of u' from (u, v, a)
 
-(runtime/coupling.py). Differentiating it in a parameter p, the tangent (du, dv, da) of the discrete
+(runtime/step/coupling.py). Differentiating it in a parameter p, the tangent (du, dv, da) of the discrete
 solution obeys the same step with the same operator S = K + a0 M + a1 C and a pseudo-load:
 
     S du' = M dmu + C dcu - dR/dp (u', v', a'),   dmu, dcu the Newmark predictors of (du, dv, da)
@@ -15,7 +15,7 @@ products a direction, as matrix products) and their pseudo-loads. The adjoint ru
 steps backward (_solve_T, _rhs_T), the pseudo-loads contracted with it.
 
 The pseudo-load is the parameter derivative of R at the primal state, the state held, in the
-structured slots of runtime.compiled (f_q, w, b_A, b_d): with z, z', z'' and P the wheels' kinematics
+structured slots of runtime.step.compiled (f_q, w, b_A, b_d): with z, z', z'' and P the wheels' kinematics
 and force at the state (compiled._wheels),
 
     dz   = dPhi^T A + dr
@@ -26,13 +26,13 @@ and force at the state (compiled._wheels),
     L_q = -(dM q'' + dC q' + dK q - dKc z - dCc z') + Kc dz + Cc dz',    L_w = dP
     L_A = -(dD A' + d(omega^2) A) + dPhi P,    L_d = dR P
 
-(Hertz contact: the rows of runtime.coupling's Hertz system likewise, _pseudo_hertz, and the contact
+(Hertz contact: the rows of runtime.step.coupling's Hertz system likewise, _pseudo_hertz, and the contact
 linearised in the step, dP = P'(delta) ddelta + dP/dp at delta held.) A parameter moves the shapes
 at the wheels by dPhi^(i) = (alpha + i beta) Phi^(i) + (dx + gamma x) Phi^(i+1), i the order of the
 x-derivative: dx = dx0 + t dV for a parameter that moves the wheels (the speed, an offset), and
 alpha, beta, gamma for the beam's length (-1/2L, -1/L, -1/L) and mass (-1/2m, 0, 0); likewise
 dr^(i) = r^(i+1) dx for the irregularity, and the residual R by its tangent tables (beam) or the
-x-derivative of its Hermite basis (FE). runtime/sensitivities.py builds these derivative data.
+x-derivative of its Hermite basis (FE). runtime/studies/sensitivities.py builds these derivative data.
 """
 
 from __future__ import annotations
@@ -42,12 +42,12 @@ import numpy as np
 from numba.core import types
 from numba.experimental import structref
 
-from runtime.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, KEPT_DERIVATIVES, KEPT_PHI, KEPT_THIRD, SINE,
-                              TRANSPOSED, _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _Fields,
-                              _FieldsType, _finish_hertz, _lu_factor, _lu_solve, _lu_solve_transposed, _near_forms,
-                              _newmark_update, _nodes, _operator, _operator_hertz, _predict, _products, _rhs, _rhs_T,
-                              _rhs_hertz, _rows_dot, _solve, _solve_T, _step, _step_hertz, _times, _times_T, _wheels,
-                              hermite_table, hermite_weights, shapes_only)
+from runtime.step.compiled import (_FAST, AS_IS, B1, B2, F1, F2, F3, I1, KEPT_DERIVATIVES, KEPT_PHI, KEPT_THIRD, SINE,
+                                   TRANSPOSED, _at_wheels, _block_dot, _define_proxy, _eliminate_hertz, _Fields,
+                                   _FieldsType, _finish_hertz, _lu_factor, _lu_solve, _lu_solve_transposed,
+                                   _near_forms, _newmark_update, _nodes, _operator, _operator_hertz, _predict,
+                                   _products, _rhs, _rhs_T, _rhs_hertz, _rows_dot, _solve, _solve_T, _step,
+                                   _step_hertz, _times, _times_T, _wheels, hermite_table, hermite_weights, shapes_only)
 
 @structref.register
 class _DirectionsType(_FieldsType):
@@ -60,7 +60,7 @@ class _ProbesType(_FieldsType):
 
 
 class Directions(_Fields):
-    """The derivative data of P parameters (runtime.sensitivities.directions): vehicle matrices (P, nq, nq) and
+    """The derivative data of P parameters (runtime.studies.sensitivities.directions): vehicle matrices (P, nq, nq) and
     (P, nq, W), wheel vectors (P, W), the speed dV (P,), the shape coefficients (P, 3) alpha, beta, gamma, the
     modal d(omega^2) and dD (P, N), the beam residual's tangent tables (P, 2, nodes) with their node-scaling
     coefficient rho (P,), the Hertz constant dG (P,); for the beam's residual the constants of the wheels'
@@ -70,7 +70,7 @@ class Directions(_Fields):
     dK, dKc, dCc do; ``moving`` whether any moves the wheels, ``shapes`` whether any changes the shapes at the
     wheels (then the products with the shapes' x-derivatives up to the third are needed), ``slopes`` whether the
     residual's x-derivatives are (a moving wheel, the length).
-    A Numba structure reference (runtime.compiled._Fields): read its fields into locals before a loop."""
+    A Numba structure reference (runtime.step.compiled._Fields): read its fields into locals before a loop."""
 
     fields = {**dict.fromkeys(("dM", "dC", "dK", "dKc", "dCc"), F3),
               **dict.fromkeys(("dm", "dk1", "dc1", "dPs", "dx0"), F2), "dV": F1, "shape": F2, "dw2": F2, "dD": F2,
@@ -101,7 +101,7 @@ def _new_probes(*values):
 
 @numba.njit(cache=True, inline="always")
 def _kept(dirs):
-    """The shapes' rows that the tangents read (runtime.compiled.KEPT_PHI, ...): up to Phi''' when a direction
+    """The shapes' rows that the tangents read (runtime.step.compiled.KEPT_PHI, ...): up to Phi''' when a direction
     changes the shapes, else Phi' and Phi''."""
     return KEPT_THIRD if dirs.shapes else KEPT_DERIVATIVES
 
@@ -530,7 +530,7 @@ def replay(solved, dynamic, s, states):
             states[i + 1, 0, k], states[i + 1, 1, k], states[i + 1, 2, k] = u[k], v[k], a[k]
 
 
-P_NORM = 8.0  # exponent of the p-norm outputs (runtime/sensitivities.py): a smooth stand-in for a peak
+P_NORM = 8.0  # exponent of the p-norm outputs (runtime/studies/sensitivities.py): a smooth stand-in for a peak
 
 
 @numba.njit(cache=True)
@@ -721,14 +721,14 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
 
 
 # --- Hertz contact ---------------------------------------------------------------------------------
-# The state is [q; A; z; delta] (runtime.coupling); a row of ``loads`` is L_q | L_z | L_A | L_delta | p_G,
+# The state is [q; A; z; delta] (runtime.step.coupling); a row of ``loads`` is L_q | L_z | L_A | L_delta | p_G,
 # p_G = dP/dp at fixed delta (the Hertz constant's); the tangent of the contact force is dP = D ddelta + p_G.
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
                   slopes_minus, sum_k, sum_w, L_q, L_z, L_A, L_d, p_G):
     """The pseudo-load -dR/dp of direction j with Hertz contact at the state (u, v, a) of time t, R the rows
-    of runtime.coupling's Hertz system: with P = 2 (delta/G)^(3/2) and delta_s = G (P_s/2)^(2/3),
+    of runtime.step.coupling's Hertz system: with P = 2 (delta/G)^(3/2) and delta_s = G (P_s/2)^(2/3),
 
         L_q = -(dM q'' + dC q' + dK q - dKc z - dCc z'),   L_z = dP_s - dm z'' - dc1 z' - dk1 z + dKc^T q + dCc^T q'
         L_A = -(dD A' + d(omega^2) A) + dPhi P,   L_delta = ddelta_s - dPhi^T A - dr - dR P,   p_G = -3/2 P dG/G"""
