@@ -47,8 +47,8 @@ import scipy.sparse as sp
 
 from runtime.tracks.fe import cache
 from runtime.tracks.fe.assembly import beam
-from runtime.tracks.fe.mesh import hermite, rail_rows, subdivide
-from runtime.tracks.rail import HermiteRail
+from runtime.tracks.fe.mesh import rail_rows, subdivide
+from runtime.tracks.rail import HermiteRail, hermite
 
 FORMAT = "vtsgen-ballasted-2"  # part of the hash: change it when the model or the stored arrays change
 ZONE_KEYS = {"pads.stiffness": "N/m", "pads.damping": "N s/m", "ballast.mass": "kg", "ballast.stiffness": "N/m",

@@ -13,7 +13,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.tracks.fe.mesh import hermite
+
+def hermite(nodes, x):
+    """Element index and Hermite cubics N (4, P) with d/dx and d2/dx2 at x; zero outside the nodes.
+
+    On an element of length l, s = (x - x_i) / l, DOFs (w_i, theta_i, w_j, theta_j):
+    N = (1 - 3s^2 + 2s^3, l (s - 2s^2 + s^3), 3s^2 - 2s^3, l (s^3 - s^2)).
+    """
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    idx = np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, len(nodes) - 2)
+    le = nodes[idx + 1] - nodes[idx]
+    s = (x - nodes[idx]) / le
+    inside = (x >= nodes[0]) & (x <= nodes[-1])
+    n = np.array([1 - 3 * s**2 + 2 * s**3, le * (s - 2 * s**2 + s**3), 3 * s**2 - 2 * s**3, le * (s**3 - s**2)])
+    dn = np.array([(6 * s**2 - 6 * s) / le, 1 - 4 * s + 3 * s**2, (6 * s - 6 * s**2) / le, 3 * s**2 - 2 * s])
+    d2n = np.array([(12 * s - 6) / le**2, (6 * s - 4) / le, (6 - 12 * s) / le**2, (6 * s - 2) / le])
+    return idx, n * inside, dn * inside, d2n * inside
 
 
 class HermiteRail:

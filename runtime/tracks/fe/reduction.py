@@ -32,7 +32,7 @@ from scipy.sparse.linalg import LinearOperator, eigsh, splu
 
 from modelgen import progress
 from runtime.tracks.fe import cache
-from runtime.tracks.fe.mesh import hermite
+from runtime.tracks.rail import hermite
 
 
 def free_matrices(track) -> tuple[sp.csc_matrix, sp.csc_matrix]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from runtime.tracks.fe import mesh as mesh_module
+from runtime.tracks.rail import hermite
 
 
 def reading(old, new, offset: float) -> sp.csr_matrix:
@@ -37,7 +37,7 @@ def reading(old, new, offset: float) -> sp.csr_matrix:
                     cols.append(dofs_old[source])
                     values.append(np.full(len(gn.depth), weight))
     xr = gn.rail_x + offset
-    idx, n, dn, _ = mesh_module.hermite(go.rail_x, xr)  # zero off the old rail
+    idx, n, dn, _ = hermite(go.rail_x, xr)  # zero off the old rail
     rail = mo.nc + 2 * idx[:, None] + np.arange(4)  # (nodes, 4) old rail DOFs of each element
     for k, basis in enumerate((n, dn)):  # w, then theta = dw/dx
         rows.append(np.repeat(mn.nc + 2 * np.arange(len(xr)) + k, 4))
