@@ -29,7 +29,8 @@ from modelgen import progress
 from modelgen.atomic import atomic_path
 
 
-KERNELS = ("compiled.py", "tangent.py", "contact.py")  # runtime's modules of compiled functions that call each other
+# this folder's modules of compiled functions that call each other
+KERNELS = ("compiled.py", "tangent.py", "contact.py")
 
 
 def drop_stale_builds(folder) -> None:

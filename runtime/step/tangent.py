@@ -155,7 +155,8 @@ def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, su
     (T'_-, T'_+ the shared slopes, zero off the section); Hermite track, dR[i, k] = dx_i S[i, k] + dx_k S[k, i]."""
     W, length = x.size, trk.params[1]
     if trk.kind == SINE:
-        rho, table, values, slopes, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT[j, 0], dirs.dT[j, 1], dirs.dT_minus[j]
+        rho, table, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT_minus[j]
+        values, slopes = dirs.dT[j, 0], dirs.dT[j, 1]
         tangent = np.zeros(sum_k.size)  # the table's tangent at the distinct sums
         if table:
             for p in range(sum_k.size):
