@@ -277,12 +277,16 @@ def test_the_products_formed_with_the_shapes_are_those_of_the_shapes(track, tmp_
             assert np.abs(row - value).max() <= 1e-12 * np.abs(value).max()
 
 
-@pytest.mark.parametrize("formulation, correction", [("full", True), ("paper", True), ("full", False)])
-def test_the_pseudo_loads_are_the_derivative_of_the_coupled_equations(formulation, correction):
+@pytest.mark.parametrize("formulation, correction, start", [("full", True, 30.0), ("paper", True, 30.0),
+                                                            ("full", False, 30.0), ("full", True, 18.0)])
+def test_the_pseudo_loads_are_the_derivative_of_the_coupled_equations(formulation, correction, start):
     """-dR/dp at a state, R = M a + C v + K u - F of Coupling.dense (the definition of the equations), by
     central differences of the assembled system, against the kernel's structured pseudo-loads, for every
-    kind of parameter: a term in the equations that the pseudo-loads lack fails here."""
-    sc = scenario.load(base(formulation, "static", correction))
+    kind of parameter: a term in the equations that the pseudo-loads lack fails here. From the start at 18 m,
+    the rear wheel is still off the beam at the state's time, where the residual is zero."""
+    data = base(formulation, "static", correction)
+    window = {"window": [0.0, 50.0]}  # (the default's, 10-50 m, would leave out the coach starting at 18 m)
+    sc = scenario.load(data | {"train": data["train"] | {"start": start}, "output": data["output"] | window})
     params, _ = S.resolve(sc, list(KINDS.values()), OUTPUTS)
     sweeps = S.Sweeps(sc, params, OUTPUTS)
     c = sweeps.coupling

@@ -112,14 +112,12 @@ Directions.construct, Probes.construct = staticmethod(_new_directions), staticme
 # --- what every direction shares at one step --------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w):
+def _residual_slopes(x, shift, trk, wk, out_plus, sum_k, sum_w):
     """The x-derivatives of R at the wheels, shared by the directions. Beam: out_plus[i, j] = T'(x_i + x_j)
-    (symmetric), out_minus[i, j] = dT/ds at s = x_i - x_j (T even: antisymmetric; constant as the wheels move
-    together, dirs.minus_slopes), both zero for a wheel off the section, and the node and Hermite weights of each
-    distinct sum x_i + x_j = wk.sums + 2 shift (sum_k, sum_w; as compiled._residual) for the tables' tangents;
-    Hermite track: out_plus[i, j] = h_i'^T G h_j (G's blocks held in wk.near by the operator)."""
+    (symmetric; what _residual_load reads of it where both wheels are on the section), and the node and Hermite
+    weights of each distinct sum x_i + x_j = wk.sums + 2 shift (sum_k, sum_w; as compiled._residual) for the
+    tables' tangents; Hermite track: out_plus[i, j] = h_i'^T G h_j (G's blocks held in wk.near by the operator)."""
     W = x.size
-    length, minus_slopes = trk.params[1], dirs.minus_slopes
     if trk.kind == SINE:
         h, values, slopes = trk.params[2], trk.residual[0], trk.residual[1]
         nodes, offsets = _nodes(wk.sums, shift, h, values.size - 2)
@@ -130,29 +128,27 @@ def _residual_slopes(x, shift, trk, wk, dirs, out_plus, out_minus, sum_k, sum_w)
             sum_k[p] = k
             plus[p] = w[4] * values[k] + w[5] * slopes[k] + w[6] * values[k + 1] + w[7] * slopes[k + 1]
         for i in range(W):  # a row at a time (pair_sum is symmetric)
-            on_i, index, row_plus, row_minus = 0.0 <= x[i] <= length, wk.pair_sum[i], out_plus[i], out_minus[i]
+            index, row_plus = wk.pair_sum[i], out_plus[i]
             for j in range(W):
-                on = on_i and 0.0 <= x[j] <= length
-                row_plus[j] = plus[index[j]] if on else 0.0
-                row_minus[j] = minus_slopes[i, j] if on else 0.0
+                row_plus[j] = plus[index[j]]
         return
     forms = np.empty((2, W, W))  # h_i^T G h_j, h_i'^T G h_j (compiled._near_forms, the residual's blocks)
     _near_forms(wk.near[1], wk.basis, forms, 2)
     for i in range(W):
         for j in range(W):
             out_plus[i, j] = forms[1, i, j]
-            out_minus[i, j] = 0.0
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, P, out):
+def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, out):
     """out = dR P of direction j, dR (symmetric) the change of R as the wheels move by dx and the beam's table
     by its tangent (read once for each distinct sum x_i + x_k, at the nodes and weights of _residual_slopes), by
     rows without forming dR. Beam, with a_i = dx_i + rho x_i and both wheels on the section,
 
         dR[i, k] = (a_i - a_k) T'_-[i, k] - (a_i + a_k) T'_+[i, k] + dT(x_i - x_k) - dT(x_i + x_k)
 
-    (T'_-, T'_+ the shared slopes, zero off the section); Hermite track, dR[i, k] = dx_i S[i, k] + dx_k S[k, i]."""
+    (T'_- = sign(s) T'(|s|) at s = x_i - x_k, constant as the wheels move together, dirs.minus_slopes; T'_+ the
+    shared slopes); Hermite track, dR[i, k] = dx_i S[i, k] + dx_k S[k, i]."""
     W, length = x.size, trk.params[1]
     if trk.kind == SINE:
         rho, table, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT_minus[j]
@@ -170,7 +166,7 @@ def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, su
             if not 0.0 <= x[i] <= length:
                 out[i] = 0.0
                 continue
-            minus, plus = slopes_minus[i], slopes_plus[i]
+            minus, plus = dirs.minus_slopes[i], slopes_plus[i]
             difference, total = 0.0, 0.0  # sum (T'_- - T'_+) P, sum (T'_- + T'_+) a P
             for k in range(W):
                 difference += (minus[k] - plus[k]) * on_P[k]
@@ -302,7 +298,7 @@ def _vehicle_load(veh, dirs, j, q, vq, aq, z, zd, zdd, L_q, L_w):
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, r3, prod, loaded, slopes_plus,
-            slopes_minus, sum_k, sum_w, L_q, L_w, L_A, L_d):
+            sum_k, sum_w, L_q, L_w, L_A, L_d):
     """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
     in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP."""
     N, W = trk.Lam.size, x.size
@@ -343,7 +339,7 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     L_d[:] = 0.0
     if s.correction and (_moves(dirs, j) or dirs.table[j]):
-        _residual_load(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, P, L_d)
+        _residual_load(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, L_d)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -407,14 +403,14 @@ def _wheels_T(veh, s, wk, nq, P_bar, lam):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _shared_by_directions(x, shift, trk, s, wk, dirs, P, slopes_plus, slopes_minus):
+def _shared_by_directions(x, shift, trk, s, wk, dirs, P, slopes_plus):
     """What the pseudo-loads of every direction share at a state, its wheels at x = x0 + shift: the residual's
     slopes at the wheels with the nodes and Hermite weights of the distinct sums x_i + x_j (sum_k, sum_w;
     _residual_slopes, when a direction needs them) and the loaded modes (_loaded_modes)."""
     N = trk.Lam.size
     sum_k, sum_w = np.zeros(wk.sums.size, dtype=np.int64), np.empty((wk.sums.size, 8))
     if s.correction and (dirs.slopes or np.any(dirs.table)):
-        _residual_slopes(x, shift, trk, wk, dirs, slopes_plus, slopes_minus, sum_k, sum_w)
+        _residual_slopes(x, shift, trk, wk, slopes_plus, sum_k, sum_w)
     loaded = np.zeros((3, N))
     _loaded_modes(x, wk, P, dirs.shapes, loaded)
     return sum_k, sum_w, loaded
@@ -422,7 +418,7 @@ def _shared_by_directions(x, shift, trk, s, wk, dirs, P, slopes_plus, slopes_min
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
-              slopes_plus, slopes_minus, loads, R_p, S_p, y):
+              slopes_plus, loads, R_p, S_p, y):
     """At a primal state whose operator wk is formed: its wheels (z, z', z'', P), the products and slopes
     the pseudo-loads need, the pseudo-loads of every direction (loads: L_q | L_w | L_A | L_d per row) and
     the signals y."""
@@ -430,11 +426,11 @@ def _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr
     x = veh.x0 + s.V * t
     _at_wheels(wk, u, v, a, nq, s.e != 0.0, dirs.shapes, prod)
     _wheels(veh, s, u, v, nq, prod, r, dr, ddr, veh.Ps, z, zd, zdd, P)
-    sum_k, sum_w, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, dr, ddr, r3, prod, loaded, slopes_plus,
-                slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:])
+                sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:nq + W + N], L[nq + W + N:])
     _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
@@ -482,10 +478,10 @@ def at_time(t, r, dr, ddr, r3, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, p
     N, W = trk.Lam.size, veh.x0.size
     _operator(s.V * t, veh, trk, s, wk, _kept(dirs), *shapes_only(N, W))
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
-    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    prod, slopes_plus = np.zeros((9, W)), np.zeros((W, W))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
-              slopes_plus, slopes_minus, loads, R_p, S_p, y)
+              slopes_plus, loads, R_p, S_p, y)
     zero, dP = np.zeros(W), np.empty((du.shape[0], W))
     for j in range(du.shape[0]):  # dP: the tangent's wheel forces (compiled._wheels, linear) and the direct dP
         _at_wheels(wk, du[j], dv[j], da[j], nq, s.e != 0.0, False, prod)
@@ -566,7 +562,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
     q, A, d, dP, new = np.empty((Pn, nq)), np.empty((Pn, N)), np.empty((Pn, W)), np.empty((Pn, W)), np.empty(u.size)
     modal, at = np.empty((3, Pn, N)), np.zeros((6, Pn, W))  # (at[2], at[4], at[5] only formed in the full formulation)
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
-    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    prod, slopes_plus = np.zeros((9, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
     y, dY = np.empty(square.shape[1]), np.empty((Pn, square.shape[1]))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -577,7 +573,7 @@ def forward(times, r, dr, ddr, r3, load_q, load_w, u, v, a, du, dv, da, nq, veh,
             return i
         _newmark_update(u, v, a, new, nq + N, s)
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
-                  prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
+                  prod, slopes_plus, loads, R_p, S_p, y)
         recorded = row < rows.size and rows[row] == i
         if recorded:
             _sums(window[row], y, square)
@@ -672,7 +668,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
     Pn, n_dyn = grad.shape[1], nq + N
     size = states.shape[2]
     z, zd, zdd, P = np.empty(W), np.empty(W), np.empty(W), np.empty(W)
-    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    prod, slopes_plus = np.zeros((9, W)), np.zeros((W, W))
     loads = np.empty((Pn, nq + 2 * W + N))
     y = np.empty(carbody.size + W + probes.x.size)
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -685,7 +681,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
         _operator(s.V * t, veh, trk, s, wk, _kept(dirs), *shapes_only(N, W))
         _at_state(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r[i], dr[i], ddr[i], r3[i], z, zd, zdd, P,
-                  prod, slopes_plus, slopes_minus, loads, R_p, S_p, y)
+                  prod, slopes_plus, loads, R_p, S_p, y)
         if recorded[i] >= 0:  # the seeds of the state's signals, the wheel forces' back to the state at once
             forces = False  # whether a seeded signal reads the wheel forces (a car body's acceleration does not)
             for k in range(K):
@@ -727,7 +723,7 @@ def adjoint(times, r, dr, ddr, r3, states, nq, veh, trk, s, wk, dirs, probes, ca
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
-                  slopes_minus, sum_k, sum_w, L_q, L_z, L_A, L_d, p_G):
+                  sum_k, sum_w, L_q, L_z, L_A, L_d, p_G):
     """The pseudo-load -dR/dp of direction j with Hertz contact at the state (u, v, a) of time t, R the rows
     of runtime.step.coupling's Hertz system: with P = 2 (delta/G)^(3/2) and delta_s = G (P_s/2)^(2/3),
 
@@ -756,14 +752,14 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
     _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
     if s.correction and (_moves(dirs, j) or dirs.table[j]):
         dR_P = np.empty(W)
-        _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, slopes_minus, sum_k, sum_w, P, dR_P)
+        _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, dR_P)
         for w in range(W):
             L_d[w] -= dR_P[w]
 
 
 @numba.njit(cache=True, fastmath=_FAST)
 def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, delta_s, G, P, D, prod,
-                    slopes_plus, slopes_minus, loads, R_p, S_p, y):
+                    slopes_plus, loads, R_p, S_p, y):
     """As _at_state, with Hertz contact (wk formed by compiled._operator_hertz): the contact forces P and
     their stiffness D = dP/d delta, the pseudo-loads of every direction and the signals y."""
     N, W = trk.Lam.size, veh.x0.size
@@ -778,11 +774,11 @@ def _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, 
     prod[0] = np.dot(wk.Phi, A)
     if dirs.shapes:
         prod[1] = np.dot(wk.dPhi, A)
-    sum_k, sum_w, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus, slopes_minus)
+    sum_k, sum_w, loaded = _shared_by_directions(x, s.V * t, trk, s, wk, dirs, P, slopes_plus)
     for j in range(loads.shape[0]):
         L = loads[j]
         _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1, prod, loaded, slopes_plus,
-                      slopes_minus, sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:])
+                      sum_k, sum_w, L[:nq], L[nq:nq + W], L[nq + W:n], L[n:n + W], L[n + W:])
     _signals(x, veh, trk, s, wk, probes, carbody, u, a, nq, P, R_p, S_p, y)
 
 
@@ -875,10 +871,10 @@ def at_time_hertz(t, r1, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, probes,
     W = veh.x0.size
     _operator_hertz(s.V * t, veh, trk, s, wk, dirs.shapes)
     P = np.empty(W)
-    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    prod, slopes_plus = np.zeros((9, W)), np.zeros((W, W))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
     _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, r1, delta_s, hertz[0], P, D, prod,
-                    slopes_plus, slopes_minus, loads, R_p, S_p, y)
+                    slopes_plus, loads, R_p, S_p, y)
     n = nq + trk.Lam.size + W
     _signal_tangents(veh, trk, s, wk, dirs, probes, carbody, t, u, du, da, nq, P, D * du[:, n:] + loads[:, n + W:],
                      R_p, S_p, dY)
@@ -920,7 +916,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
     n = nq + N + W
     Pn = du.shape[0]
     P, D, new = np.empty(W), np.empty(W), np.empty(u.size)
-    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    prod, slopes_plus = np.zeros((9, W)), np.zeros((W, W))
     loads = np.empty((Pn, n + 2 * W))
     y, dY = np.empty(square.shape[1]), np.empty((Pn, square.shape[1]))
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -934,7 +930,7 @@ def forward_hertz(times, r, dr, u, v, a, du, dv, da, nq, veh, trk, s, wk, dirs, 
             return i
         _newmark_update(u, v, a, new, n, s)
         _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, dr[i], delta_s, hertz[0], P, D, prod,
-                        slopes_plus, slopes_minus, loads, R_p, S_p, y)
+                        slopes_plus, loads, R_p, S_p, y)
         for w in range(W):
             if u[n + w] <= 0.0:
                 status[1] += 1
@@ -961,7 +957,7 @@ def adjoint_hertz(times, dr, states, nq, veh, trk, s, wk, dirs, probes, carbody,
     n = nq + N + W
     Pn = grad.shape[1]
     P, D = np.empty(W), np.empty(W)
-    prod, slopes_plus, slopes_minus = np.zeros((9, W)), np.zeros((W, W)), np.zeros((W, W))
+    prod, slopes_plus = np.zeros((9, W)), np.zeros((W, W))
     loads = np.empty((Pn, n + 2 * W))
     y = np.empty(carbody.size + W + probes.x.size)
     R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
@@ -972,7 +968,7 @@ def adjoint_hertz(times, dr, states, nq, veh, trk, s, wk, dirs, probes, carbody,
         u, v, a = states[i, 0], states[i, 1], states[i, 2]
         _operator_hertz(s.V * t, veh, trk, s, wk, dirs.shapes)
         _at_state_hertz(veh, trk, s, wk, dirs, probes, carbody, t, u, v, a, nq, dr[i], delta_s, hertz[0], P, D, prod,
-                        slopes_plus, slopes_minus, loads, R_p, S_p, y)
+                        slopes_plus, loads, R_p, S_p, y)
         _contact_factor(wk, D, lu, pivots)
         for k in range(lam.shape[0]):
             ub, vb, ab = lam[k, 0], lam[k, 1], lam[k, 2]
