@@ -148,7 +148,7 @@ def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, out):
         dR[i, k] = (a_i - a_k) T'_-[i, k] - (a_i + a_k) T'_+[i, k] + dT(x_i - x_k) - dT(x_i + x_k)
 
     (T'_- = sign(s) T'(|s|) at s = x_i - x_k, constant as the wheels move together, dirs.minus_slopes; T'_+ the
-    shared slopes); Hermite track, dR[i, k] = dx_i S[i, k] + dx_k S[k, i]."""
+    shared slopes); Hermite track, dR[i, k] = dx_i S[i, k] + dx_k S[k, i], S the shared slopes."""
     W, length = x.size, trk.params[1]
     if trk.kind == SINE:
         rho, table, dT_minus = dirs.rho[j], dirs.table[j], dirs.dT_minus[j]
