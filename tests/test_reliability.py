@@ -14,6 +14,8 @@ import pytest
 
 from modelgen.errors import InputError
 from runtime import scenario, vehicles
+from runtime.step.compiled import stepper_kernels
+from runtime.step.compiling import _cached
 from runtime.studies import sweep
 from scenarios import cli, interruptible
 
@@ -457,14 +459,18 @@ def test_ctrl_c_is_one_line_exit_130_and_nothing_left(tmp_path):
     out.write_text("old")
     run = subprocess.Popen([sys.executable, "-m", "runtime.cli", "simulate", str(path), "--out", str(out), "--quiet"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=interruptible)
+    # the signal once the run steps: its temporary output is there and its stepper compiled (a first run's
+    # compilation, which a signal does not break into, can take a minute on a busy machine)
+    (stepper,), _ = stepper_kernels(hertz=False)
     start = time.time()
-    while not list(tmp_path.glob(".r.nc.*")) and time.time() - start < 120:
+    while not (list(tmp_path.glob(".r.nc.*")) and _cached(stepper)) and time.time() - start < 300:
         time.sleep(0.1)
     time.sleep(0.5)
     run.send_signal(signal.SIGINT)
     _, err = run.communicate(timeout=60)
     assert run.returncode == 130 and err.strip() == "vtsgen simulate: interrupted; no output was changed", err
-    assert out.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["long.toml", "r.nc"]
+    left = sorted(p.name for p in tmp_path.iterdir() if p.name != "cache")  # (the vtsgen cache: compile times)
+    assert out.read_text() == "old" and left == ["long.toml", "r.nc"]
 
 
 # --- what the records keep does not change the verdict ---------------------------------------------------------------
