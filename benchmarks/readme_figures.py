@@ -84,9 +84,12 @@ def sensitivity() -> list[str]:
               "1 forward": "`carbody_acceleration_rms` (8 entries), forward", "1 reverse": "`carbody_acceleration_rms`, reverse"}
     lines = ["| gradient (10 parameters of every kind) | time per step | against one simulation |", "|---|---|---|"]
     lines += [f"| {label} | {r[key] / n * 1e6:.0f} us | {r[key] / base:.1f} x |" for key, label in labels.items()]
+    kernels = sensitivity_cost.pieces()
     memory = sensitivity_cost.memory(100_000)
-    lines += ["", f"The simulation {base / n * 1e6:.0f} us a step. The reverse sweep over {memory['steps']} steps peaks "
-              f"at {memory['peak'] / 2**30:.2f} GiB resident (all its states would be {memory['state_bytes'] / 2**20:.0f} MiB)."]
+    lines += ["", f"The simulation {base / n * 1e6:.0f} us a step. A forward step's kernels alone, for its 10 directions: "
+              + ", ".join(f"{name} {seconds * 1e6:.0f} us" for name, seconds in kernels.items()) + ". "
+              f"The reverse sweep over {memory['steps']} steps peaks at {memory['peak'] / 2**30:.2f} GiB resident (all its "
+              f"states would be {memory['state_bytes'] / 2**20:.0f} MiB)."]
     return lines
 
 

@@ -11,9 +11,12 @@ entries), and of carbody_acceleration_rms alone by each sweep; the derivative da
 included, imports and Numba's compilation not (a short warm-up run first). Against runtime.simulate
 with its default stepper (compiled), each the best of REPEATS interleaved runs. All with one BLAS thread (threadpoolctl). Memory: a child process
 runs the reverse sweep over --memory-steps steps, the section lengthened to 1250 m so that the train
-stays on it, and reports its peak resident set size (getrusage). Usage:
+stays on it, and reports its peak resident set size (getrusage). With --pieces, the kernels of one forward
+step with its 10 directions are timed alone as well (compiled loops of 300 calls, the best of 7, at the wheel
+positions of step 200): what the directions' pseudo-loads share, the pseudo-loads, the right-hand side, the
+products with the shapes, the solve and the signals' tangents. Usage:
 
-    python benchmarks/sensitivity_cost.py [--steps N] [--memory-steps N]
+    python benchmarks/sensitivity_cost.py [--steps N] [--memory-steps N] [--pieces]
 """
 
 from __future__ import annotations
@@ -75,6 +78,81 @@ def cost(steps: int) -> dict:
     return {"steps": sc.steps, "simulation": compiled, **{f"{len(o)} {m}": best[o, m] for o, m in cases}}
 
 
+def pieces() -> dict:
+    """Seconds a call of each kernel of a forward step with the 10 directions of PARAMETERS (the pseudo-loads: the
+    state's kernel with them less that without them), printed."""
+    import numba
+    import numpy as np
+
+    from runtime.step import compiled, tangent
+    from runtime.studies import sensitivities
+
+    sc = scenario.load(scenario.load(REFERENCE).replaced({"solver.duration": 0.05}))
+    params, outputs = sensitivities.resolve(sc, PARAMETERS, OUTPUTS[:1], "forward")
+    sweeps = sensitivities.Sweeps(sc, params, outputs)
+    (u, v, a), (du, dv, da), y0, _ = sweeps.initial()
+    r, dr, ddr, r3, _, _ = sweeps._inputs(np.array([200]))
+    veh, trk, st, wk, dirs = sweeps.vehicle, sweeps.track, sweeps.step, sweeps.work, sweeps.directions
+    probes, carbody, nq, N, W, B = sweeps.probes, sweeps.carbody, sweeps.coupling.nq, trk.Lam.size, veh.x0.size, len(params)
+    t = 200 * sc.dt
+    compiled._operator(st.V * t, veh, trk, st, wk, tangent._kept(dirs), *compiled.shapes_only(N, W))
+    z, zd, zdd, P, prod, slopes = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W)), np.zeros((W, W))
+    loads, y, dY = np.empty((B, nq + 2 * W + N)), np.empty(len(y0)), np.empty((B, len(y0)))
+    R_p, S_p = np.zeros((probes.x.size, W)), np.zeros((probes.x.size, W, 2))
+    f_q, w, b_A, b_d = np.zeros((B, nq)), np.zeros((B, W)), np.zeros((B, N)), np.zeros((B, W))
+    q, A, d, dP, modal, at = (np.zeros((B, nq)), np.zeros((B, N)), np.zeros((B, W)), np.zeros((B, W)),
+                              np.zeros((3, B, N)), np.zeros((6, B, W)))
+
+    @numba.njit
+    def at_state(n, veh, trk, st, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
+                 slopes, loads, R_p, S_p, y):
+        for _ in range(n):
+            tangent._at_state(veh, trk, st, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P,
+                              prod, slopes, loads, R_p, S_p, y)
+
+    @numba.njit
+    def products(n, wk, trk, modal, b_A, full, at):
+        for _ in range(n):
+            compiled._products(wk, trk, modal, b_A, full, at)
+
+    @numba.njit
+    def rhs(n, veh, st, du, dv, da, nq, at, f_q, w):
+        for _ in range(n):
+            compiled._rhs(veh, st, du, dv, da, nq, at, f_q, w)
+
+    @numba.njit
+    def solve(n, veh, trk, st, wk, at, c, f_q, w, b_d, q, A, d, dP):
+        for _ in range(n):
+            compiled._solve(veh, trk, st, wk, at, c, f_q, w, b_d, q, A, d, dP)
+
+    @numba.njit
+    def signal_tangents(n, veh, trk, st, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY):
+        for _ in range(n):
+            tangent._signal_tangents(veh, trk, st, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
+
+    state = (veh, trk, st, wk, dirs, probes, carbody, t, u, v, a, nq, r[0], dr[0], ddr[0], r3[0], z, zd, zdd, P, prod,
+             slopes)
+    kernels = {"shared": lambda n: at_state(n, *state, loads[:0], R_p, S_p, y),
+               "with the pseudo-loads": lambda n: at_state(n, *state, loads, R_p, S_p, y),
+               "products": lambda n: products(n, wk, trk, modal, b_A, st.e != 0.0, at),
+               "right-hand side": lambda n: rhs(n, veh, st, du, dv, da, nq, at, f_q, w),
+               "solve": lambda n: solve(n, veh, trk, st, wk, at, modal[2], f_q, w, b_d, q, A, d, dP),
+               "signal tangents": lambda n: signal_tangents(n, veh, trk, st, wk, dirs, probes, carbody, t, u, du, da,
+                                                            nq, P, dP, R_p, S_p, dY)}
+    best = dict.fromkeys(kernels, float("inf"))
+    with threadpool_limits(limits=1):
+        for kernel in kernels.values():
+            kernel(1)
+        for _ in range(7):
+            for name, kernel in kernels.items():
+                start = time.perf_counter()
+                kernel(300)
+                best[name] = min(best[name], (time.perf_counter() - start) / 300)
+    best["pseudo-loads"] = best.pop("with the pseudo-loads") - best["shared"]
+    print(f"forward step, {B} directions, kernels alone: " + ", ".join(f"{k} {v * 1e6:.1f} us" for k, v in best.items()))
+    return best
+
+
 def memory(steps: int) -> dict:
     """In a child process: the reverse sweep over ``steps`` steps; prints its peak RSS, returns the child's record."""
     run = subprocess.run([sys.executable, __file__, "--child", str(steps)], capture_output=True, text=True, check=True)
@@ -101,12 +179,15 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000, help="steps of the cost comparison (default 2000)")
     parser.add_argument("--memory-steps", type=int, default=100_000, help="steps of the memory run (default 10^5)")
+    parser.add_argument("--pieces", action="store_true", help="time the kernels of a forward step alone too")
     parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         child(args.child)
         return
     cost(args.steps)
+    if args.pieces:
+        pieces()
     memory(args.memory_steps)
 
 
