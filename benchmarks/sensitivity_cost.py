@@ -93,7 +93,8 @@ def pieces() -> dict:
     (u, v, a), (du, dv, da), y0, _ = sweeps.initial()
     r, dr, ddr, r3, _, _ = sweeps._inputs(np.array([200]))
     veh, trk, st, wk, dirs = sweeps.vehicle, sweeps.track, sweeps.step, sweeps.work, sweeps.directions
-    probes, carbody, nq, N, W, B = sweeps.probes, sweeps.carbody, sweeps.coupling.nq, trk.Lam.size, veh.x0.size, len(params)
+    probes, carbody, nq = sweeps.probes, sweeps.carbody, sweeps.coupling.nq
+    N, W, B = trk.Lam.size, veh.x0.size, len(params)
     t = 200 * sc.dt
     compiled._operator(st.V * t, veh, trk, st, wk, tangent._kept(dirs), *compiled.shapes_only(N, W))
     z, zd, zdd, P, prod, slopes = np.empty(W), np.empty(W), np.empty(W), np.empty(W), np.zeros((9, W)), np.zeros((W, W))
@@ -149,7 +150,8 @@ def pieces() -> dict:
                 kernel(300)
                 best[name] = min(best[name], (time.perf_counter() - start) / 300)
     best["pseudo-loads"] = best.pop("with the pseudo-loads") - best["shared"]
-    print(f"forward step, {B} directions, kernels alone: " + ", ".join(f"{k} {v * 1e6:.1f} us" for k, v in best.items()))
+    timings = ", ".join(f"{name} {seconds * 1e6:.1f} us" for name, seconds in best.items())
+    print(f"forward step, {B} directions, kernels alone: {timings}")
     return best
 
 
