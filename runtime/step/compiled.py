@@ -1466,7 +1466,7 @@ def _record(row, u, v, a, nq, P, z, out_u, out_acc, out_vel, out_P, out_z):
 def _operator_hertz(shift, veh, trk, s, wk, third):
     """The shapes at wk.x0 + shift (derivatives with ``third``), R, the Gram matrices and, in wk.system, the flexibility the
     wheels and the rail show to the contact forces in a step, T = X^-1 + Phi^T Lambda^-1 Phi + R."""
-    _at_positions(shift, trk, s, wk, third, KEPT_THIRD if third else KEPT_DERIVATIVES,
+    _at_positions(shift, trk, s, wk, third, KEPT_THIRD if third else KEPT_PHI,
                   *shapes_only(trk.Lam.size, wk.x0.size))
     T, Xinv, G0, R = wk.system, veh.Xinv, wk.gram[0], wk.R
     for i in range(T.shape[0]):  # loops, not assignments of arrays to slices (compiled.py's note)

@@ -140,8 +140,8 @@ def _residual_slopes(x, shift, trk, wk, out_plus, sum_k, sum_w):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, out):
-    """out = dR P of direction j, dR (symmetric) the change of R as the wheels move by dx and the beam's table
+def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, scale, out):
+    """out += scale dR P of direction j, dR (symmetric) the change of R as the wheels move by dx and the beam's table
     by its tangent (read once for each distinct sum x_i + x_k, at the nodes and weights of _residual_slopes), by
     rows without forming dR. Beam, with a_i = dx_i + rho x_i and both wheels on the section,
 
@@ -164,7 +164,6 @@ def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, out):
             moved_P[k] = (dx[k] + rho * x[k]) * on_P[k]
         for i in range(W):
             if not 0.0 <= x[i] <= length:
-                out[i] = 0.0
                 continue
             minus, plus = dirs.minus_slopes[i], slopes_plus[i]
             difference, total = 0.0, 0.0  # sum (T'_- - T'_+) P, sum (T'_- + T'_+) a P
@@ -176,7 +175,7 @@ def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, out):
                 index, near = wk.pair_sum[i], dT_minus[i]
                 for k in range(W):
                     value += (near[k] - tangent[index[k]]) * on_P[k]
-            out[i] = value
+            out[i] += scale * value
         return
     moved_P = np.empty(W)
     for k in range(W):
@@ -186,7 +185,7 @@ def _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, out):
         for k in range(W):
             row += slopes_plus[i, k] * P[k]
             across += slopes_plus[k, i] * moved_P[k]
-        out[i] = dx[i] * row + across
+        out[i] += scale * (dx[i] * row + across)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -262,8 +261,15 @@ def _loaded_modes(x, wk, P, shapes, loaded):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
-def _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A):
-    """L_A += dPhi P = alpha Phi P + Phi' ((dx0 + t dV + gamma x) P), from the shared ``loaded``."""
+def _modal_load(dirs, j, t, u, v, nq, alpha, gamma, wk, P, loaded, L_A):
+    """The modal slot of direction j's pseudo-load at the state (u, v): L_A = -(dD A' + d(omega^2) A) + dPhi P,
+    dPhi P = alpha Phi P + Phi' ((dx0 + t dV + gamma x) P) from the shared ``loaded``."""
+    if dirs.modal[j]:
+        dD, dw2 = dirs.dD[j], dirs.dw2[j]
+        for n in range(L_A.size):
+            L_A[n] = -(dD[n] * v[nq + n] + dw2[n] * u[nq + n])
+    else:
+        L_A[:] = 0.0
     b = t * dirs.dV[j]
     if alpha != 0.0 or b != 0.0 or gamma != 0.0:
         for n in range(L_A.size):
@@ -301,7 +307,7 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
             sum_k, sum_w, L_q, L_w, L_A, L_d):
     """The pseudo-load -dR/dp of direction j at the primal state (u, v, a) of time t (module docstring),
     in the slots (L_q, L_w, L_A, L_d); L_w is the direct dP."""
-    N, W = trk.Lam.size, x.size
+    W = x.size
     V, e, dV = s.V, s.e, dirs.dV[j]
     alpha, beta, gamma = dirs.shape[j, 0], dirs.shape[j, 1], dirs.shape[j, 2]
     dx0 = dirs.dx0[j]
@@ -331,15 +337,10 @@ def _pseudo(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, z, zd, zdd, P, r1, r2, 
         _block_dot(veh.Cc, dzd, L_q, veh.dofs, veh.wheels, AS_IS, 1.0, 1.0)
     if dirs.vehicle[j]:
         _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], z, zd, zdd, L_q, L_w)
-    L_A[:] = 0.0
-    if dirs.modal[j]:
-        dD, dw2 = dirs.dD[j], dirs.dw2[j]
-        for n in range(N):
-            L_A[n] = -(dD[n] * v[nq + n] + dw2[n] * u[nq + n])
-    _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
+    _modal_load(dirs, j, t, u, v, nq, alpha, gamma, wk, P, loaded, L_A)
     L_d[:] = 0.0
     if s.correction and (_moves(dirs, j) or dirs.table[j]):
-        _residual_load(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, L_d)
+        _residual_load(x, dx0 + t * dV, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, 1.0, L_d)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
@@ -744,17 +745,9 @@ def _pseudo_hertz(veh, trk, s, wk, dirs, j, t, x, u, v, a, nq, P, delta_s, G, r1
     L_z[:] = 0.0
     if dirs.vehicle[j]:
         _vehicle_load(veh, dirs, j, u[:nq], v[:nq], a[:nq], u[n:n + W], v[n:n + W], a[n:n + W], L_q, L_z)
-    L_A[:] = 0.0
-    if dirs.modal[j]:
-        dD, dw2 = dirs.dD[j], dirs.dw2[j]
-        for m in range(N):
-            L_A[m] = -(dD[m] * v[nq + m] + dw2[m] * u[nq + m])
-    _modal_load(dirs, j, t, alpha, gamma, wk, P, loaded, L_A)
+    _modal_load(dirs, j, t, u, v, nq, alpha, gamma, wk, P, loaded, L_A)
     if s.correction and (_moves(dirs, j) or dirs.table[j]):
-        dR_P = np.empty(W)
-        _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, dR_P)
-        for w in range(W):
-            L_d[w] -= dR_P[w]
+        _residual_load(x, dx, trk, wk, dirs, j, slopes_plus, sum_k, sum_w, P, -1.0, L_d)
 
 
 @numba.njit(cache=True, fastmath=_FAST)
