@@ -8,7 +8,6 @@ import pytest
 from scipy.signal import freqs
 
 from runtime.outputs import indices as ix
-from runtime.tracks.beam import BeamTrack
 
 FS = 200.0
 T = np.arange(0.0, 20.0, 1.0 / FS)
@@ -80,23 +79,6 @@ def test_point_acceleration_is_the_second_derivative_of_z_plus_offset_phi():
     a = ix.carbody_point_acceleration(-0.09 * np.sin(3 * t), -0.05 * np.cos(5 * t), offset)
     h = 1e-4
     np.testing.assert_allclose(a, (point(t + h) - 2 * point(t) + point(t - h)) / h**2, atol=1e-6)
-
-
-def test_peak_unloading_rate():
-    loads = np.array([[70e3, 80e3], [35e3, 90e3], [60e3, 79e3]])
-    np.testing.assert_allclose(ix.peak_unloading_rate(loads, [70e3, 80e3]), [0.5, 0.0125])
-
-
-def test_rail_deflection_is_the_modal_sum():
-    track = BeamTrack(length=30.0, bending_stiffness=1e7, mass_per_length=100.0, foundation_stiffness=1e7,
-                      damping_ratio_all=0.02, modes=3)
-    modal = np.zeros((10, 3))
-    modal[4] = [2e-3, 0.0, 1e-3]
-    x = np.linspace(0.0, 30.0, 61)
-    z = ix.rail_deflection(track, modal, x)
-    amp = math.sqrt(2 / (100.0 * 30.0))
-    np.testing.assert_allclose(z[4], amp * (2e-3 * np.sin(np.pi * x / 30) + 1e-3 * np.sin(3 * np.pi * x / 30)), atol=1e-15)
-    assert ix.peak_rail_deflection(track, modal, x, rows=3) == pytest.approx(z.max())
 
 
 def test_limits_rows_with_sources_and_pass_fail():

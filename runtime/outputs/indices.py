@@ -14,9 +14,11 @@ Signals are SI and downward positive, sampled at ``fs`` (Hz), time along the fir
   tool's choice), reported as the largest W over the records (also this tool's choice);
 - ISO 2631-1 Wk-weighted rms acceleration, the weighting applied in the frequency domain with the
   analogue filter of :func:`wk_response` (the record is treated as periodic);
-- peak wheel unloading rate, max over time of (P_static - P) / P_static (the paper's Eq. 20 gives
-  D = P / P_static - 1, its negative); P is the downward wheel-rail contact force;
-- peak rail deflection z_r(x_p, t) = sum_n A_n(t) Phi_n(x_p) (Eq. 21), downward.
+- the safety indices are peaks of signals that a run records (runtime.simulation, their peaks in
+  runtime.outputs.results.Peaks), with the limits below: the wheel unloading rate (P_static - P) /
+  P_static, P the downward wheel-rail contact force (the paper's Eq. 20 gives D = P / P_static - 1, its
+  negative), and the rail deflection z_r(x_p, t) = sum_n A_n(t) Phi_n(x_p) (Eq. 21, downward) plus the
+  static correction.
 """
 
 from __future__ import annotations
@@ -104,27 +106,6 @@ def wk_weighted(a, fs: float) -> np.ndarray:
 def wk_rms(a, fs: float) -> float:
     """ISO 2631-1 frequency-weighted rms acceleration a_w (m/s^2), vertical (Wk)."""
     return float(np.sqrt(np.mean(wk_weighted(a, fs) ** 2)))
-
-
-# --- safety ---------------------------------------------------------------------------------------
-
-
-def peak_unloading_rate(wheel_loads, static_loads) -> np.ndarray:
-    """Per wheel, max over time of (P_static - P) / P_static; ``wheel_loads`` (N) is (time, wheel)."""
-    p = np.asarray(wheel_loads, dtype=float)
-    p_static = np.asarray(static_loads, dtype=float)
-    return ((p_static - p) / p_static).max(axis=0)
-
-
-def rail_deflection(track, modal, x) -> np.ndarray:
-    """z_r(x_p, t) = sum_n A_n(t) Phi_n(x_p) (m, downward), (time, point), from modal coordinates (time, mode)."""
-    return np.asarray(modal, dtype=float) @ track.shapes(np.atleast_1d(x))[0]
-
-
-def peak_rail_deflection(track, modal, x, *, rows: int = 4096) -> float:
-    """Largest downward rail deflection (m) at the points x over the whole run."""
-    modal = np.asarray(modal, dtype=float)
-    return float(max(rail_deflection(track, modal[i:i + rows], x).max() for i in range(0, len(modal), rows)))
 
 
 # --- limits ---------------------------------------------------------------------------------------
