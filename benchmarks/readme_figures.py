@@ -1,10 +1,10 @@
 """Every figure of the README's performance and cost statements, measured together in one run and printed as
 the README writes them, so that they cannot disagree with each other: the steppers and configurations (beam
-and FE), Hertz contact, the ballasted track's step, the sensitivities' cost and memory, runs on a following
+and FE), Hertz contact, the ballasted track's step, the step's kernels alone, the sensitivities' cost and memory, runs on a following
 track, a sweep's cost per case, a newcomer's first run, and the test command's time. Each part is one of the
 benchmarks beside this file (their own usage prints more). About 30 minutes on a 2-core machine. Usage:
 
-    python benchmarks/readme_figures.py [--only steps sensitivity following sweep first_run tests]
+    python benchmarks/readme_figures.py [--only steps step_pieces sensitivity following sweep first_run tests]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-PARTS = ("steps", "sensitivity", "following", "sweep", "first_run", "tests")
+PARTS = ("steps", "step_pieces", "sensitivity", "following", "sweep", "first_run", "tests")
 
 
 def us(seconds: float) -> str:
@@ -72,6 +72,18 @@ def steps() -> list[str]:
               "| us per step | " + " | ".join(f"{t * 1e6:.1f}" for t in wheels.values()) + " |",
               "| per (W N + W^2), relative to 8 wheels | " + " | ".join(
                   f"{t / (w * 200 + w * w) / (wheels[8] / (8 * 200 + 64)):.2f}" for w, t in wheels.items()) + " |"]
+    return lines
+
+
+def step_pieces() -> list[str]:
+    import simulate_steps
+
+    tracks = ("beam", "fe", "ballasted")
+    cost = {track: simulate_steps.pieces(track) for track in tracks}
+    lines = ["| kernel (us a call) | beam, 200 modes | FE track (300 m, 200 modes) | ballasted track (300 m, 200 modes) |",
+             "|---|---|---|---|"]
+    for name in cost["beam"]:
+        lines.append(f"| {name} | " + " | ".join(f"{cost[t][name] * 1e6:.1f}" for t in tracks) + " |")
     return lines
 
 

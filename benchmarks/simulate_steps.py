@@ -10,7 +10,8 @@ modes) against the FE track's, nothing else. ``--scaling``: the compiled default
 number of modes (100 to 800, the reference train) and of wheels (8 to 64: 2 to 16 coaches, 200 modes), each
 with its cost per mode or per W N + W^2 relative to the smallest, nothing else. ``--against REV``: the compiled
 default step of this tree against that of the commit REV (a git worktree), on the beam, the FE and the ballasted
-track, alone and with every step recorded, in child processes taking turns, nothing else.
+track, alone and with every step recorded, in child processes taking turns, nothing else. ``--pieces``: the
+kernels of the compiled default step on ``--track``, each timed alone, nothing else.
 
 Printed: the dense baseline, the NumPy structured step and the compiled one in the default
 configuration (full formulation, static correction), then the compiled step in each combination of
@@ -19,7 +20,7 @@ step of the earlier versions), and the compiled step with Hertz contact against 
 compatibility step. Each is the best of 7 interleaved repeats, one BLAS thread for all, so
 the ratios measure the methods on this shared machine. Usage:
 
-    python benchmarks/simulate_steps.py [--track beam|fe|ballasted] [--scaling] [--against REV] [--steps N]
+    python benchmarks/simulate_steps.py [--track beam|fe|ballasted] [--scaling] [--against REV] [--pieces] [--steps N]
 """
 
 from __future__ import annotations
@@ -200,6 +201,125 @@ print(json.dumps(best))
 """
 
 
+def pieces(track: str) -> dict:
+    """Seconds a call of each kernel of the compiled default step, timed alone (compiled loops of 2000 calls, the
+    best of 7 interleaved, one BLAS thread) at the wheel positions of t = 0.3 s: the Newmark predictors, the shapes
+    with their six products, the residual R, the Gram matrices, the W x W system formed (_operator less those,
+    the LU and, on the FE and ballasted tracks, _hold, which copies nothing at a fixed position), its LU, the
+    right-hand side, the solve, the Newmark update, the whole step (_step: the pieces but the update) and, per
+    step, ``advance`` over 2000 steps: with each chunk's irregularity and loads and, on those tracks, the blocks
+    _hold copies as the wheels enter elements; printed."""
+    import numba
+
+    from runtime.step import compiled as C
+
+    stepper, u, v, a = prepared(CompiledStepper, reference(track))
+    veh, trk, s, c = stepper.vehicle, stepper.track, stepper.step_constants, stepper.coupling
+    N, W, nq = c.N, c.W, c.nq
+    wk, shift, kept = C.work(trk, veh.x0), s.V * 0.3, C.KEPT_PHI
+    modal, at, b_A = np.empty((3, 1, N)), np.empty((6, 1, W)), np.empty((1, N))
+    u1, v1, a1 = u.reshape(1, -1), v.reshape(1, -1), a.reshape(1, -1)
+    C._predict(s, trk, u1, v1, a1, nq, modal, b_A)
+    C._operator(shift, veh, trk, s, wk, kept, modal, b_A, at)
+    factors = wk.system.copy()  # the system back from its factors (P M = L U), for the LU to factor again
+    system = np.tril(factors, -1) @ np.triu(factors) + np.triu(factors)
+    for k in range(W - 1, -1, -1):
+        system[[k, wk.pivots[k]]] = system[[wk.pivots[k], k]]
+    f_q, w, b_d = np.empty((1, nq)), np.empty((1, W)), np.zeros((1, W))
+    q, A, d, P = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W)), np.empty((1, W))
+    new, load_q, load_w = np.empty(u.size), np.zeros(nq), np.zeros(W)
+
+    @numba.njit
+    def predict(n, s, trk, u1, v1, a1, nq, modal, b_A):
+        for _ in range(n):
+            C._predict(s, trk, u1, v1, a1, nq, modal, b_A)
+
+    @numba.njit
+    def shapes(n, shift, trk, wk, kept, modal, b_A, at):
+        for _ in range(n):
+            C._shapes(shift, trk, True, kept, wk, modal, b_A, at)
+
+    @numba.njit
+    def residual(n, shift, trk, wk):
+        for _ in range(n):
+            C._residual(shift, trk, wk)
+
+    @numba.njit
+    def grams(n, shift, trk, wk):
+        for _ in range(n):
+            C._grams(shift, trk, wk, True)
+
+    @numba.njit
+    def operator(n, shift, veh, trk, s, wk, kept, modal, b_A, at):
+        for _ in range(n):
+            C._operator(shift, veh, trk, s, wk, kept, modal, b_A, at)
+
+    @numba.njit
+    def lu(n, wk, system):
+        for _ in range(n):
+            wk.system[:] = system
+            C._lu_factor(wk.system, wk.pivots)
+
+    @numba.njit
+    def copy(n, wk, system):
+        for _ in range(n):
+            wk.system[:] = system
+
+    @numba.njit
+    def rhs(n, veh, s, u1, v1, a1, nq, at, f_q, w):
+        for _ in range(n):
+            C._rhs(veh, s, u1, v1, a1, nq, at, f_q, w)
+
+    @numba.njit
+    def solve(n, veh, trk, s, wk, at, c, f_q, w, b_d, q, A, d, P):
+        for _ in range(n):
+            C._solve(veh, trk, s, wk, at, c, f_q, w, b_d, q, A, d, P)
+
+    @numba.njit
+    def update(n, u, v, a, new, dynamic, s):
+        for _ in range(n):
+            C._newmark_update(u, v, a, new, dynamic, s)
+
+    @numba.njit
+    def step(n, shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P):
+        for _ in range(n):
+            C._step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P)
+
+    state = [x.copy() for x in (u, v, a)]
+    kernels = {"predictors": lambda n: predict(n, s, trk, u1, v1, a1, nq, modal, b_A),
+               "shapes and their products": lambda n: shapes(n, shift, trk, wk, kept, modal, b_A, at),
+               "residual R": lambda n: residual(n, shift, trk, wk),
+               "Gram matrices": lambda n: grams(n, shift, trk, wk),
+               "operator": lambda n: operator(n, shift, veh, trk, s, wk, kept, modal, b_A, at),
+               "LU and copy": lambda n: lu(n, wk, system),
+               "copy": lambda n: copy(n, wk, system),
+               "right-hand side": lambda n: rhs(n, veh, s, u1, v1, a1, nq, at, f_q, w),
+               "solve": lambda n: solve(n, veh, trk, s, wk, at, modal[2], f_q, w, b_d, q, A, d, P),
+               "Newmark update": lambda n: update(n, *state, u, nq + N, s),
+               "step": lambda n: step(n, shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P[0])}
+    best = dict.fromkeys(kernels, np.inf)
+    with threadpool_limits(limits=1):
+        for kernel in kernels.values():
+            kernel(1)
+        best["advance"] = np.inf
+        for _ in range(7):
+            for name, kernel in kernels.items():
+                start = time.perf_counter()
+                kernel(2000)
+                best[name] = min(best[name], (time.perf_counter() - start) / 2000)
+            start = time.perf_counter()
+            stepper.advance(0, 2000, u.copy(), v.copy(), a.copy(), 2000)
+            best["advance"] = min(best["advance"], (time.perf_counter() - start) / 2000)
+    best["LU"] = best.pop("LU and copy") - best.pop("copy")
+    parts = ("shapes and their products", "residual R", "Gram matrices")
+    best["W x W system"] = best.pop("operator") - best["LU"] - sum(best[k] for k in parts)
+    order = ("predictors", *parts, "W x W system", "LU", "right-hand side", "solve", "Newmark update", "step", "advance")
+    best = {k: best[k] for k in order}
+    print(f"compiled default step on the {track} track, kernels alone: "
+          + ", ".join(f"{name} {t * 1e6:.1f} us" for name, t in best.items()))
+    return best
+
+
 def against(rev: str, steps: int, rounds: int = 5) -> dict:
     """Seconds per compiled default step of this tree and of the commit ``rev`` on each track: the best of
     ``rounds`` child runs of each, taking turns (five: with three, the ratio swung by 20 % between runs on
@@ -241,7 +361,11 @@ def main():
     parser.add_argument("--scaling", action="store_true", help="the step against the modes and the wheels, nothing else")
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--against", metavar="REV", help="this tree's step against the commit REV's, nothing else")
+    parser.add_argument("--pieces", action="store_true", help="the step's kernels timed alone on --track, nothing else")
     args = parser.parse_args()
+    if args.pieces:
+        pieces(args.track)
+        return
     if args.against:
         against(args.against, 10 * args.steps)
         return
