@@ -1,8 +1,9 @@
 """Every figure of the README's performance and cost statements, measured together in one run and printed as
 the README writes them, so that they cannot disagree with each other: the steppers and configurations (beam
-and FE), Hertz contact, the ballasted track's step, the step's kernels alone, the sensitivities' cost and memory, runs on a following
-track, a sweep's cost per case, a newcomer's first run, and the test command's time. Each part is one of the
-benchmarks beside this file (their own usage prints more). About 30 minutes on a 2-core machine. Usage:
+and FE), Hertz contact, the ballasted track's step, the step's kernels alone, the sensitivities' cost and
+memory, runs on a following track, a sweep's cost per case, a newcomer's first run, and the test command's
+time. Each part is one of the benchmarks beside this file (their own usage prints more). About 30 minutes on
+a 2-core machine. Usage:
 
     python benchmarks/readme_figures.py [--only steps step_pieces sensitivity following sweep first_run tests]
 """
