@@ -240,13 +240,15 @@ class Sweeps:
         """T of the crossing from segment ``old`` to ``new`` (a following track's)."""
         return self.sc.following.crossing(old, new)
 
-    def _inputs(self, steps: np.ndarray):
-        """The irregularity at the wheels (r, r', r'', r''') and the state-free loads of the steps ``steps``."""
+    def _inputs(self, steps: np.ndarray, third: bool = True):
+        """The irregularity at the wheels (r, r', r'', r''': zero unless ``third`` and a direction moves the wheels)
+        and the state-free loads of the steps ``steps``."""
         c, sc = self.coupling, self.sc
         tr, V = c.train, c.train.speed
         x = tr.x0[None, :] + V * (steps * sc.dt)[:, None]
         r, dr, ddr = (np.ascontiguousarray(p.reshape(x.shape)) for p in sc.irregularity.profile(x.ravel()))
-        r3 = np.ascontiguousarray(_third_derivative(sc.irregularity, x)) if self.directions.moving else np.zeros_like(x)
+        moving = third and self.directions.moving
+        r3 = np.ascontiguousarray(_third_derivative(sc.irregularity, x)) if moving else np.zeros_like(x)
         load_q = np.ascontiguousarray(r @ tr.Kc.T + V * (dr @ tr.Cc.T))
         load_w = np.ascontiguousarray(tr.static_load - tr.wheel_stiffness * r - V * tr.wheel_damping * dr
                                       - V**2 * tr.wheel_mass * ddr)
@@ -382,11 +384,11 @@ class Sweeps:
         c, sc, wk = self.coupling, self.sc, self.work
         if self.hertz:
             status = np.zeros(2, dtype=np.int64)
-            r = self._inputs(steps)[0]
+            r = self._inputs(steps, third=False)[0]
             failed = tangent.primal_hertz(steps * sc.dt, r, state, c.nq, self.vehicle, self.track, self.step, wk,
                                           self.probes, self.carbody, *self.contact, rows, signals, solved, status)
             return failed, status
-        load_q, load_w = self._inputs(steps)[4:]
+        load_q, load_w = self._inputs(steps, third=False)[4:]
         failed = tangent.primal(steps * sc.dt, load_q, load_w, state, c.nq, self.vehicle, self.track, self.step, wk,
                                 self.probes, self.carbody, rows, signals, solved)
         return failed, None
@@ -428,7 +430,7 @@ class Sweeps:
                 rows = np.nonzero(steps % sc.every == 0)[0]
                 window = np.ascontiguousarray(self.window[steps[rows] // sc.every])
                 if self.hertz:
-                    r, dr, *_ = self._inputs(steps)
+                    r, dr, *_ = self._inputs(steps, third=False)
                     status = np.zeros(2, dtype=np.int64)
                     failed = tangent.forward_hertz(steps * sc.dt, r, dr, u, v, a, du, dv, da, c.nq, self.vehicle,
                                                    self.track, self.step, self.work, self.directions, self.probes,
@@ -489,7 +491,7 @@ class Sweeps:
                 states[0] = checkpoints[i0]
                 tangent.replay(solved, c.nq + c.N + (c.W if self.hertz else 0), self.step, states)
                 recorded = np.where(steps % sc.every == 0, steps // sc.every, -1).astype(np.int64)
-                r, dr, ddr, r3, _, _ = self._inputs(steps)
+                r, dr, ddr, r3, _, _ = self._inputs(steps, third=not self.hertz)
                 if self.hertz:
                     tangent.adjoint_hertz(steps * sc.dt, dr, states, c.nq, self.vehicle, self.track, self.step,
                                           self.work, self.directions, self.probes, self.carbody, *self.contact,
