@@ -81,8 +81,8 @@ def cost(steps: int) -> dict:
 def pieces() -> dict:
     """Seconds a call of each kernel of a forward step with the 10 directions of PARAMETERS (the pseudo-loads: the
     state's kernel with them less that without them), printed."""
-    import numba
     import numpy as np
+    from kernel_timing import best_per_call, looped
 
     from runtime.step import compiled, tangent
     from runtime.studies import sensitivities
@@ -104,51 +104,18 @@ def pieces() -> dict:
     q, A, d, dP, modal, at = (np.zeros((B, nq)), np.zeros((B, N)), np.zeros((B, W)), np.zeros((B, W)),
                               np.zeros((3, B, N)), np.zeros((6, B, W)))
 
-    @numba.njit
-    def at_state(n, veh, trk, st, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P, prod,
-                 slopes, loads, R_p, S_p, y):
-        for _ in range(n):
-            tangent._at_state(veh, trk, st, wk, dirs, probes, carbody, t, u, v, a, nq, r, dr, ddr, r3, z, zd, zdd, P,
-                              prod, slopes, loads, R_p, S_p, y)
-
-    @numba.njit
-    def products(n, wk, trk, modal, b_A, full, at):
-        for _ in range(n):
-            compiled._products(wk, trk, modal, b_A, full, at)
-
-    @numba.njit
-    def rhs(n, veh, st, du, dv, da, nq, at, f_q, w):
-        for _ in range(n):
-            compiled._rhs(veh, st, du, dv, da, nq, at, f_q, w)
-
-    @numba.njit
-    def solve(n, veh, trk, st, wk, at, c, f_q, w, b_d, q, A, d, dP):
-        for _ in range(n):
-            compiled._solve(veh, trk, st, wk, at, c, f_q, w, b_d, q, A, d, dP)
-
-    @numba.njit
-    def signal_tangents(n, veh, trk, st, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY):
-        for _ in range(n):
-            tangent._signal_tangents(veh, trk, st, wk, dirs, probes, carbody, t, u, du, da, nq, P, dP, R_p, S_p, dY)
-
+    at_state, products, rhs, solve, signal_tangents = (looped(k) for k in (
+        tangent._at_state, compiled._products, compiled._rhs, compiled._solve, tangent._signal_tangents))
     state = (veh, trk, st, wk, dirs, probes, carbody, t, u, v, a, nq, r[0], dr[0], ddr[0], r3[0], z, zd, zdd, P, prod,
              slopes)
-    kernels = {"shared": lambda n: at_state(n, *state, loads[:0], R_p, S_p, y),
-               "with the pseudo-loads": lambda n: at_state(n, *state, loads, R_p, S_p, y),
-               "products": lambda n: products(n, wk, trk, modal, b_A, st.e != 0.0, at),
-               "right-hand side": lambda n: rhs(n, veh, st, du, dv, da, nq, at, f_q, w),
-               "solve": lambda n: solve(n, veh, trk, st, wk, at, modal[2], f_q, w, b_d, q, A, d, dP),
-               "signal tangents": lambda n: signal_tangents(n, veh, trk, st, wk, dirs, probes, carbody, t, u, du, da,
-                                                            nq, P, dP, R_p, S_p, dY)}
-    best = dict.fromkeys(kernels, float("inf"))
-    with threadpool_limits(limits=1):
-        for kernel in kernels.values():
-            kernel(1)
-        for _ in range(7):
-            for name, kernel in kernels.items():
-                start = time.perf_counter()
-                kernel(300)
-                best[name] = min(best[name], (time.perf_counter() - start) / 300)
+    best = best_per_call({
+        "shared": lambda n: at_state(n, *state, loads[:0], R_p, S_p, y),
+        "with the pseudo-loads": lambda n: at_state(n, *state, loads, R_p, S_p, y),
+        "products": lambda n: products(n, wk, trk, modal, b_A, st.e != 0.0, at),
+        "right-hand side": lambda n: rhs(n, veh, st, du, dv, da, nq, at, f_q, w),
+        "solve": lambda n: solve(n, veh, trk, st, wk, at, modal[2], f_q, w, b_d, q, A, d, dP),
+        "signal tangents": lambda n: signal_tangents(n, veh, trk, st, wk, dirs, probes, carbody, t, u, du, da, nq, P,
+                                                     dP, R_p, S_p, dY)}, 300)
     best["pseudo-loads"] = best.pop("with the pseudo-loads") - best["shared"]
     timings = ", ".join(f"{name} {seconds * 1e6:.1f} us" for name, seconds in best.items())
     print(f"forward step, {B} directions, kernels alone: {timings}")

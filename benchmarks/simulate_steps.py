@@ -30,11 +30,13 @@ import time
 import tomllib
 from pathlib import Path
 
+import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from runtime import scenario
 from runtime.simulation import build
+from runtime.step import compiled
 from runtime.step.compiled import CompiledStepper
 from runtime.step.coupling import DenseStepper, StructuredStepper
 
@@ -90,7 +92,7 @@ def step_count(coupling) -> dict:
     shapes (each pass reads or writes N W doubles); the beam's tables read once for each distinct sum of the
     wheels' positions (S of them); the vehicle terms by its blocks (car k: n_k DOFs, w_k wheels)."""
     N, W = coupling.N, coupling.W
-    dofs, wheels = np.diff(compiled_offsets(coupling.train.dofs)), np.diff(compiled_offsets(coupling.train.wheels))
+    dofs, wheels = np.diff(compiled._offsets(coupling.train.dofs)), np.diff(compiled._offsets(coupling.train.wheels))
     i, j = np.triu_indices(W)
     sums = np.unique(coupling.train.x0[i] + coupling.train.x0[j]).size
     n2, nw, w2 = int((dofs**2).sum()), int((dofs * wheels).sum()), int((wheels**2).sum())
@@ -104,12 +106,6 @@ def step_count(coupling) -> dict:
              "vehicle blocks (M, C, S^-1; Cc, Gq, Z..; X..), Newmark": 2 * (3 * n2 + 6 * nw + 3 * w2) + 10 * (coupling.nq + N)}
     passes = {"sines and cosines of the wheels read": 2, "Phi written": 1, "Phi read for Lambda^-1 Phi P": 1}
     return {"flops": flops, "bytes": 8 * N * W * sum(passes.values()), "passes": passes}
-
-
-def compiled_offsets(names):
-    from runtime.step.compiled import _offsets
-
-    return _offsets(names)
 
 
 def measure(track: str, steps: int) -> dict:
@@ -174,6 +170,7 @@ sys.path.insert(0, sys.argv[1])
 from threadpoolctl import threadpool_limits
 from runtime import scenario
 from runtime.simulation import build
+from runtime.step import compiled
 from runtime.step.compiled import CompiledStepper
 examples, steps = Path(sys.argv[1]) / "examples", int(sys.argv[2])
 sc = scenario.load(examples / "reference_train.toml")
@@ -201,6 +198,25 @@ print(json.dumps(best))
 """
 
 
+@numba.njit
+def _copied(wk, system):
+    """wk.system = system (what _factored's copy costs)."""
+    wk.system[:] = system
+
+
+@numba.njit
+def _step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P):
+    """compiled._step, which is inlined into its callers (looped cannot call it with *args)."""
+    compiled._step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P)
+
+
+@numba.njit
+def _factored(wk, system):
+    """wk.system = system, then its LU factors in place."""
+    wk.system[:] = system
+    compiled._lu_factor(wk.system, wk.pivots)
+
+
 def pieces(track: str) -> dict:
     """Seconds a call of each kernel of the compiled default step, timed alone (compiled loops of 2000 calls, the
     best of 7 interleaved, one BLAS thread) at the wheel positions of t = 0.3 s: the Newmark predictors, the shapes
@@ -209,18 +225,16 @@ def pieces(track: str) -> dict:
     right-hand side, the solve, the Newmark update, the whole step (_step: the pieces but the update) and, per
     step, ``advance`` over 2000 steps: with each chunk's irregularity and loads and, on those tracks, the blocks
     _hold copies as the wheels enter elements; printed."""
-    import numba
-
-    from runtime.step import compiled as C
+    from kernel_timing import best_per_call, looped
 
     stepper, u, v, a = prepared(CompiledStepper, reference(track))
     veh, trk, s, c = stepper.vehicle, stepper.track, stepper.step_constants, stepper.coupling
     N, W, nq = c.N, c.W, c.nq
-    wk, shift, kept = C.work(trk, veh.x0), s.V * 0.3, C.KEPT_PHI
+    wk, shift, kept = compiled.work(trk, veh.x0), s.V * 0.3, compiled.KEPT_PHI
     modal, at, b_A = np.empty((3, 1, N)), np.empty((6, 1, W)), np.empty((1, N))
     u1, v1, a1 = u.reshape(1, -1), v.reshape(1, -1), a.reshape(1, -1)
-    C._predict(s, trk, u1, v1, a1, nq, modal, b_A)
-    C._operator(shift, veh, trk, s, wk, kept, modal, b_A, at)
+    compiled._predict(s, trk, u1, v1, a1, nq, modal, b_A)
+    compiled._operator(shift, veh, trk, s, wk, kept, modal, b_A, at)
     factors = wk.system.copy()  # the system back from its factors (P M = L U), for the LU to factor again
     system = np.tril(factors, -1) @ np.triu(factors) + np.triu(factors)
     for k in range(W - 1, -1, -1):
@@ -229,87 +243,24 @@ def pieces(track: str) -> dict:
     q, A, d, P = np.empty((1, nq)), np.empty((1, N)), np.empty((1, W)), np.empty((1, W))
     new, load_q, load_w = np.empty(u.size), np.zeros(nq), np.zeros(W)
 
-    @numba.njit
-    def predict(n, s, trk, u1, v1, a1, nq, modal, b_A):
-        for _ in range(n):
-            C._predict(s, trk, u1, v1, a1, nq, modal, b_A)
-
-    @numba.njit
-    def shapes(n, shift, trk, wk, kept, modal, b_A, at):
-        for _ in range(n):
-            C._shapes(shift, trk, True, kept, wk, modal, b_A, at)
-
-    @numba.njit
-    def residual(n, shift, trk, wk):
-        for _ in range(n):
-            C._residual(shift, trk, wk)
-
-    @numba.njit
-    def grams(n, shift, trk, wk):
-        for _ in range(n):
-            C._grams(shift, trk, wk, True)
-
-    @numba.njit
-    def operator(n, shift, veh, trk, s, wk, kept, modal, b_A, at):
-        for _ in range(n):
-            C._operator(shift, veh, trk, s, wk, kept, modal, b_A, at)
-
-    @numba.njit
-    def lu(n, wk, system):
-        for _ in range(n):
-            wk.system[:] = system
-            C._lu_factor(wk.system, wk.pivots)
-
-    @numba.njit
-    def copy(n, wk, system):
-        for _ in range(n):
-            wk.system[:] = system
-
-    @numba.njit
-    def rhs(n, veh, s, u1, v1, a1, nq, at, f_q, w):
-        for _ in range(n):
-            C._rhs(veh, s, u1, v1, a1, nq, at, f_q, w)
-
-    @numba.njit
-    def solve(n, veh, trk, s, wk, at, c, f_q, w, b_d, q, A, d, P):
-        for _ in range(n):
-            C._solve(veh, trk, s, wk, at, c, f_q, w, b_d, q, A, d, P)
-
-    @numba.njit
-    def update(n, u, v, a, new, dynamic, s):
-        for _ in range(n):
-            C._newmark_update(u, v, a, new, dynamic, s)
-
-    @numba.njit
-    def step(n, shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P):
-        for _ in range(n):
-            C._step(shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P)
-
+    C = compiled
+    predict, shapes, residual, grams, operator, lu, copy, rhs, solve, update, step = (looped(k) for k in (
+        C._predict, C._shapes, C._residual, C._grams, C._operator, _factored, _copied, C._rhs, C._solve,
+        C._newmark_update, _step))
     state = [x.copy() for x in (u, v, a)]
-    kernels = {"predictors": lambda n: predict(n, s, trk, u1, v1, a1, nq, modal, b_A),
-               "shapes and their products": lambda n: shapes(n, shift, trk, wk, kept, modal, b_A, at),
-               "residual R": lambda n: residual(n, shift, trk, wk),
-               "Gram matrices": lambda n: grams(n, shift, trk, wk),
-               "operator": lambda n: operator(n, shift, veh, trk, s, wk, kept, modal, b_A, at),
-               "LU and copy": lambda n: lu(n, wk, system),
-               "copy": lambda n: copy(n, wk, system),
-               "right-hand side": lambda n: rhs(n, veh, s, u1, v1, a1, nq, at, f_q, w),
-               "solve": lambda n: solve(n, veh, trk, s, wk, at, modal[2], f_q, w, b_d, q, A, d, P),
-               "Newmark update": lambda n: update(n, *state, u, nq + N, s),
-               "step": lambda n: step(n, shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P[0])}
-    best = dict.fromkeys(kernels, np.inf)
-    with threadpool_limits(limits=1):
-        for kernel in kernels.values():
-            kernel(1)
-        best["advance"] = np.inf
-        for _ in range(7):
-            for name, kernel in kernels.items():
-                start = time.perf_counter()
-                kernel(2000)
-                best[name] = min(best[name], (time.perf_counter() - start) / 2000)
-            start = time.perf_counter()
-            stepper.advance(0, 2000, u.copy(), v.copy(), a.copy(), 2000)
-            best["advance"] = min(best["advance"], (time.perf_counter() - start) / 2000)
+    best = best_per_call({
+        "predictors": lambda n: predict(n, s, trk, u1, v1, a1, nq, modal, b_A),
+        "shapes and their products": lambda n: shapes(n, shift, trk, True, kept, wk, modal, b_A, at),
+        "residual R": lambda n: residual(n, shift, trk, wk),
+        "Gram matrices": lambda n: grams(n, shift, trk, wk, True),
+        "operator": lambda n: operator(n, shift, veh, trk, s, wk, kept, modal, b_A, at),
+        "LU and copy": lambda n: lu(n, wk, system),
+        "copy": lambda n: copy(n, wk, system),
+        "right-hand side": lambda n: rhs(n, veh, s, u1, v1, a1, nq, at, f_q, w),
+        "solve": lambda n: solve(n, veh, trk, s, wk, at, modal[2], f_q, w, b_d, q, A, d, P),
+        "Newmark update": lambda n: update(n, *state, u, nq + N, s),
+        "step": lambda n: step(n, shift, veh, trk, s, wk, u, v, a, nq, load_q, load_w, kept, new, P[0]),
+        "advance": lambda n: stepper.advance(0, n, u.copy(), v.copy(), a.copy(), n)}, 2000)
     best["LU"] = best.pop("LU and copy") - best.pop("copy")
     parts = ("shapes and their products", "residual R", "Gram matrices")
     best["W x W system"] = best.pop("operator") - best["LU"] - sum(best[k] for k in parts)
